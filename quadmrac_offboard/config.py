@@ -1,0 +1,228 @@
+"""The experiment/controller configuration: frozen dataclasses, one unit and doc per field.
+
+Loaded from TOML by :func:`load_config`; an unknown key, a wrong type or an out-of-range
+value raises :class:`~quadmrac_offboard.errors.ConfigError` naming the field and the file.
+``configs/paper.toml`` holds the calibrated setup of the paper's experiments.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from quadmrac_offboard.configfile import from_mapping, merge, param, read_toml
+from quadmrac_offboard.errors import ConfigError
+
+LawName = Literal["mrac", "sigma", "emod", "deadzone", "smooth_deadzone", "projection", "none"]
+CommandKind = Literal["constant", "square", "sine", "step"]
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """The quadrotor of PAPER.md §1 (b, κ, Jr, rotor limits are this project's choice)."""
+
+    mass_kg: float = param(1.79, unit="kg", doc="vehicle mass m", gt=0)
+    arm_m: float = param(0.2, unit="m", doc="arm length l", gt=0)
+    jx_kgm2: float = param(0.03, unit="kg·m²", doc="inertia Jx", gt=0)
+    jy_kgm2: float = param(0.03, unit="kg·m²", doc="inertia Jy", gt=0)
+    jz_kgm2: float = param(0.04, unit="kg·m²", doc="inertia Jz", gt=0)
+    g_mps2: float = param(9.81, unit="m/s²", doc="gravity", gt=0)
+    thrust_coeff: float = param(1.1e-5, unit="N·s²/rad²", doc="b in F = b ϖ²", gt=0)
+    drag_coeff: float = param(2.5e-7, unit="N·m·s²/rad²", doc="κ in τ = κ ϖ²", gt=0)
+    rotor_inertia_kgm2: float = param(6e-5, unit="kg·m²", doc="Jr (gyroscopic term)", ge=0)
+    rotor_min_rad_s: float = param(0.0, unit="rad/s", doc="lowest rotor speed", ge=0)
+    rotor_max_rad_s: float = param(1100.0, unit="rad/s", doc="highest rotor speed", gt=0)
+    motor_tau_s: float = param(0.0, unit="s", doc="first-order motor lag (0 = none)", ge=0)
+    model: Literal["full", "decentralized"] = param(
+        "full", doc="full: (9)-(12) through mixing (8); decentralized: (18)-(20)"
+    )
+    gyroscopic: bool = param(True, doc="include the rotor gyroscopic term Jr ϖr")
+    ground: bool = param(True, doc="keep z >= 0 (a floor at z = 0)")
+
+    def validate(self, path: str) -> None:
+        if self.rotor_min_rad_s >= self.rotor_max_rad_s:
+            raise ConfigError(path, "plant.rotor_min_rad_s", "must be < rotor_max_rad_s")
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """Second-order reference model (23)."""
+
+    xi: float = param(0.7, doc="damping ratio ξ", gt=0)
+    omega_n_sq: float = param(32.653, unit="rad²/s²", doc="ωn²", gt=0)
+
+
+@dataclass(frozen=True)
+class MracConfig:
+    """Per-axis MRAC and its update law (PAPER.md §3)."""
+
+    law: LawName = param("emod", doc="update law")
+    sigma: float = param(0.1, doc="σ of σ-mod and e-mod", ge=0)
+    gamma: tuple[float, ...] = param(
+        (9500.0, 9430.0, 9500.0), doc="adaptation gains Γ (roll, pitch, yaw)", ge=0, length=3
+    )
+    q_diag: tuple[float, ...] = param((1.0, 10.0), doc="Q = diag(q) of (35)", gt=0, length=2)
+    deadzone_e0: float = param(0.01, doc="dead-zone size e0 of (50)-(52)", gt=0)
+    deadzone_delta: float = param(0.9, doc="smooth dead-zone ratio δ of (52)", ge=0, lt=1)
+    theta_max: float = param(0.2, doc="projection ball radius θmax", gt=0)
+    projection_eps: float = param(0.1, doc="projection tolerance ε", gt=0, le=1)
+    theta0: tuple[float, ...] = param((0.0, 0.0, 0.0), doc="initial Θ̂ per axis", length=3)
+    u_limit: tuple[float, ...] = param(
+        (50.0, 50.0, 5.0), unit="N, N, N·m", doc="|u| limit per axis", gt=0, length=3
+    )
+
+
+@dataclass(frozen=True)
+class AltitudeConfig:
+    """Altitude PID with anti-windup; thrust = m (g + PID) / (cosφ cosθ)."""
+
+    kp: float = param(4.0, unit="1/s²", doc="proportional gain", ge=0)
+    ki: float = param(1.0, unit="1/s³", doc="integral gain", ge=0)
+    kd: float = param(3.0, unit="1/s", doc="derivative gain (on measured ż)", ge=0)
+    integrator_limit: float = param(2.0, unit="m·s", doc="|∫e dt| limit", gt=0)
+    thrust_min_n: float = param(0.0, unit="N", doc="lowest total thrust", ge=0)
+    thrust_max_n: float = param(40.0, unit="N", doc="highest total thrust", gt=0)
+    min_tilt_cos: float = param(0.5, doc="floor on cosφcosθ in tilt compensation", gt=0, le=1)
+
+
+@dataclass(frozen=True)
+class AxisCommand:
+    """A reference signal r(t) = offset + shape(t - delay) (0 before delay)."""
+
+    kind: CommandKind = param("constant", doc="signal shape")
+    amplitude: float = param(0.0, unit="rad or m", doc="amplitude")
+    period_s: float = param(10.0, unit="s", doc="period (square, sine)", gt=0)
+    offset: float = param(0.0, unit="rad or m", doc="constant added")
+    delay_s: float = param(0.0, unit="s", doc="start time of the shape", ge=0)
+
+
+@dataclass(frozen=True)
+class CommandConfig:
+    """Commands of the four channels."""
+
+    roll: AxisCommand = field(default_factory=AxisCommand)
+    pitch: AxisCommand = field(default_factory=AxisCommand)
+    yaw: AxisCommand = field(default_factory=AxisCommand)
+    altitude: AxisCommand = field(default_factory=lambda: AxisCommand(offset=1.0))
+
+
+@dataclass(frozen=True)
+class PerturbationConfig:
+    """Process perturbation ζ(t) of (18): Gaussian, held for hold_s, clipped at ‖ζi‖ ≤ ζmax."""
+
+    angle_std: float = param(0.0, unit="rad/s", doc="std of ζ on each angle row", ge=0)
+    rate_std: float = param(0.0, unit="rad/s²", doc="std of ζ on each rate row", ge=0)
+    zeta_max: float = param(0.25, doc="ζmax: bound of ‖ζi‖ (also used in c1, c2)", gt=0)
+    hold_s: float = param(0.001, unit="s", doc="sample-and-hold period of the noise", gt=0)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Gaussian measurement noise (what the controller sees, not the plant)."""
+
+    angle_std_rad: float = param(0.0, unit="rad", doc="noise on φ, θ, ψ", ge=0)
+    rate_std_rad_s: float = param(0.0, unit="rad/s", doc="noise on φ̇, θ̇, ψ̇", ge=0)
+    z_std_m: float = param(0.0, unit="m", doc="noise on z", ge=0)
+    vz_std_mps: float = param(0.0, unit="m/s", doc="noise on ż", ge=0)
+    hold_s: float = param(0.001, unit="s", doc="sample-and-hold period of the noise", gt=0)
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """Initial plant state."""
+
+    attitude_rad: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0), unit="rad", doc="φ, θ, ψ at t = 0", length=3
+    )
+    rates_rad_s: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0), unit="rad/s", doc="φ̇, θ̇, ψ̇ at t = 0", length=3
+    )
+    z_m: float = param(0.0, unit="m", doc="altitude at t = 0 (z up)", ge=0)
+    vz_mps: float = param(0.0, unit="m/s", doc="vertical speed at t = 0")
+    hover_rotors: bool = param(True, doc="rotors start at hover speed (matters with lag)")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Time base and seed."""
+
+    duration_s: float = param(50.0, unit="s", doc="simulated time", gt=0)
+    dt_s: float = param(0.001, unit="s", doc="physics (RK4) step", gt=0)
+    control_period_s: float = param(0.001, unit="s", doc="controller sample period", gt=0)
+    seed: int = param(1, doc="seed of every random source", ge=0)
+
+    def validate(self, path: str) -> None:
+        ratio = self.control_period_s / self.dt_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ConfigError(path, "run.control_period_s", "must be a whole multiple of run.dt_s")
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    """How the tables' norms are sampled."""
+
+    sample_period_s: float = param(
+        0.001, unit="s", doc="sample period of the discrete norms ‖e‖ = norm(e(:))", gt=0
+    )
+    sup_after_s: float = param(5.0, unit="s", doc="sup norms taken over t >= this", ge=0)
+    record_period_s: float = param(
+        0.01, unit="s", doc="sample period of recorded traces (figures)", gt=0
+    )
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Everything a batch run needs."""
+
+    run: RunConfig = field(default_factory=RunConfig)
+    plant: PlantConfig = field(default_factory=PlantConfig)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    mrac: MracConfig = field(default_factory=MracConfig)
+    altitude: AltitudeConfig = field(default_factory=AltitudeConfig)
+    command: CommandConfig = field(default_factory=CommandConfig)
+    perturbation: PerturbationConfig = field(default_factory=PerturbationConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+    initial: InitialConfig = field(default_factory=InitialConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
+
+    def replace(self, **sections: Any) -> ExperimentConfig:
+        """A copy with sections (or dotted fields: ``mrac__sigma=0.01``) replaced."""
+        data = dataclasses.asdict(self)
+        for key, value in sections.items():
+            parts = key.split("__")
+            node = data
+            for part in parts[:-1]:
+                node = node[part]
+            node[parts[-1]] = value
+        return from_mapping(ExperimentConfig, _tuples_to_lists(data), "<overrides>")
+
+
+def _tuples_to_lists(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _tuples_to_lists(x) for k, x in v.items()}
+    if isinstance(v, tuple | list):
+        return [_tuples_to_lists(x) for x in v]
+    return v
+
+
+PACKAGE_DATA = Path(__file__).parent / "data"
+
+
+def default_paper_config_path() -> Path:
+    """configs/paper.toml of a source checkout, else the copy installed with the package."""
+    repo = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
+    return repo if repo.exists() else PACKAGE_DATA / "paper.toml"
+
+
+def load_config(
+    path: str | Path | None = None, overrides: dict[str, Any] | None = None
+) -> ExperimentConfig:
+    """Read an ExperimentConfig from TOML (default: the paper's calibrated setup)."""
+    p = Path(path) if path is not None else default_paper_config_path()
+    table = read_toml(p)
+    table.pop("experiments", None)  # the paper's run list, read by experiments.paper
+    if overrides:
+        table = merge(table, overrides)
+    return from_mapping(ExperimentConfig, table, str(p))

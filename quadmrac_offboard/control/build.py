@@ -1,0 +1,166 @@
+"""From configuration to the numeric vectors the compiled step function uses.
+
+Takes the config dataclasses (imported for typing only: this module reads no files) and
+the nominal vehicle model the controller believes in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from quadmrac_offboard.control.design import AxisDesign, Bounds, design_axis, ultimate_bounds
+from quadmrac_offboard.control.laws import LAW_CODES
+from quadmrac_offboard.control.layout import (
+    A_F_MAX,
+    A_F_MIN,
+    A_G,
+    A_I_MAX,
+    A_I_MIN,
+    A_KD,
+    A_KI,
+    A_KP,
+    A_MASS,
+    A_MIN_COS,
+    AXES,
+    N_ALTP,
+    N_AXP,
+    P_AM00,
+    P_AM01,
+    P_AM10,
+    P_AM11,
+    P_BM0,
+    P_BM1,
+    P_DELTA,
+    P_E0,
+    P_EPS,
+    P_GAMMA,
+    P_KR,
+    P_KX0,
+    P_KX1,
+    P_LAW,
+    P_PB0,
+    P_PB1,
+    P_SIGMA,
+    P_THETA_MAX,
+    P_U_MAX,
+    P_U_MIN,
+)
+
+if TYPE_CHECKING:
+    from quadmrac_offboard.config import AltitudeConfig, MracConfig, PlantConfig, ReferenceConfig
+
+
+def nominal_lambda(plant: PlantConfig) -> np.ndarray:
+    """Λ = (l/Jx, l/Jy, 1/Jz) of the decentralized model."""
+    return np.array([plant.arm_m / plant.jx_kgm2, plant.arm_m / plant.jy_kgm2, 1.0 / plant.jz_kgm2])
+
+
+def nominal_theta(plant: PlantConfig) -> np.ndarray:
+    """Ideal Θ = ((Jy-Jz)/l, (Jz-Jx)/l, Jx-Jy)."""
+    return np.array(
+        [
+            (plant.jy_kgm2 - plant.jz_kgm2) / plant.arm_m,
+            (plant.jz_kgm2 - plant.jx_kgm2) / plant.arm_m,
+            plant.jx_kgm2 - plant.jy_kgm2,
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class ControllerVectors:
+    """The compiled step's parameters plus the design they came from."""
+
+    axp: np.ndarray  # (3, N_AXP)
+    alt: np.ndarray  # (N_ALTP,)
+    theta0: np.ndarray  # (3,)
+    designs: tuple[AxisDesign, AxisDesign, AxisDesign]
+    theta_ideal: np.ndarray  # (3,)
+
+
+def axis_vector(
+    design: AxisDesign,
+    law: str,
+    gamma: float,
+    sigma: float,
+    e0: float,
+    delta: float,
+    theta_max: float,
+    eps: float,
+    u_limit: float,
+) -> np.ndarray:
+    """One row of the per-axis parameter matrix."""
+    v = np.zeros(N_AXP)
+    v[P_KX0], v[P_KX1] = design.kx
+    v[P_KR] = design.kr
+    v[P_PB0], v[P_PB1] = design.pb
+    v[P_GAMMA] = gamma
+    v[P_SIGMA] = sigma
+    v[P_LAW] = LAW_CODES[law]
+    v[P_E0] = e0
+    v[P_DELTA] = delta
+    v[P_THETA_MAX] = theta_max
+    v[P_EPS] = eps
+    v[P_AM00], v[P_AM01] = design.am[0]
+    v[P_AM10], v[P_AM11] = design.am[1]
+    v[P_BM0], v[P_BM1] = design.bm
+    v[P_U_MIN] = -u_limit
+    v[P_U_MAX] = u_limit
+    return v
+
+
+def build_controller(
+    plant: PlantConfig, reference: ReferenceConfig, mrac: MracConfig, altitude: AltitudeConfig
+) -> ControllerVectors:
+    """Design every axis by the matching conditions and pack the step's parameters."""
+    lam = nominal_lambda(plant)
+    designs = tuple(
+        design_axis(
+            float(lam[i]), reference.xi, reference.omega_n_sq, (mrac.q_diag[0], mrac.q_diag[1])
+        )
+        for i in range(3)
+    )
+    axp = np.stack(
+        [
+            axis_vector(
+                designs[i],
+                mrac.law,
+                mrac.gamma[i],
+                mrac.sigma,
+                mrac.deadzone_e0,
+                mrac.deadzone_delta,
+                mrac.theta_max,
+                mrac.projection_eps,
+                mrac.u_limit[i],
+            )
+            for i in range(3)
+        ]
+    )
+    alt = np.zeros(N_ALTP)
+    alt[A_MASS] = plant.mass_kg
+    alt[A_G] = plant.g_mps2
+    alt[A_KP] = altitude.kp
+    alt[A_KI] = altitude.ki
+    alt[A_KD] = altitude.kd
+    alt[A_I_MIN] = -altitude.integrator_limit
+    alt[A_I_MAX] = altitude.integrator_limit
+    alt[A_F_MIN] = altitude.thrust_min_n
+    alt[A_F_MAX] = altitude.thrust_max_n
+    alt[A_MIN_COS] = altitude.min_tilt_cos
+    return ControllerVectors(
+        axp=axp,
+        alt=alt,
+        theta0=np.asarray(mrac.theta0, dtype=float),
+        designs=(designs[0], designs[1], designs[2]),
+        theta_ideal=nominal_theta(plant),
+    )
+
+
+def axis_bounds(vectors: ControllerVectors, sigma: float, zeta_max: float) -> dict[str, Bounds]:
+    """c1, c2 per axis for this σ and ζmax."""
+    return {
+        name: ultimate_bounds(vectors.designs[i], vectors.theta_ideal[i], sigma, zeta_max)
+        for i, name in enumerate(AXES)
+    }

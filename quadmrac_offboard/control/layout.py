@@ -1,0 +1,70 @@
+"""Index layout of the flat float64 vectors the compiled step function works on.
+
+Flat vectors keep the step callable from numba loops (batch runs) and from Python (online
+control, replay) at the same cost. Every index has a name here; nothing else hard-codes one.
+"""
+
+from __future__ import annotations
+
+AXES = ("roll", "pitch", "yaw")
+N_AXES = 3
+
+# Measurement vector (what the vehicle reports), SI units, z positive up.
+M_PHI, M_PHI_D, M_THETA, M_THETA_D, M_PSI, M_PSI_D, M_Z, M_Z_D = range(8)
+N_MEAS = 8
+
+# Command vector.
+C_R_ROLL, C_R_PITCH, C_R_YAW, C_Z_REF, C_FREEZE = range(5)
+N_CMD = 5  # C_FREEZE != 0 holds adaptation and reference model (link loss)
+
+# Setpoint vector: total thrust (N), τx, τy (differential thrust, N), τz (N·m) as in (8)-(12).
+U_F, U_TX, U_TY, U_TZ = range(4)
+N_U = 4
+
+# Controller state vector.
+S_XM = 0  # xm of axis i at S_XM + 2 i (angle, rate)
+S_THETA = 6  # Θ̂ of axis i at S_THETA + i
+S_PID_I = 9  # altitude integrator (m·s)
+S_YAW_RAW = 10  # last raw yaw measurement, for unwrapping
+S_YAW_UNWRAP = 11  # unwrapped yaw
+S_INIT = 12  # 0 until the first good measurement
+S_U_LAST = 13  # last setpoint (4 values)
+N_STATE = 17
+
+# Per-axis parameter vector (rows of the (3, N_AXP) matrix).
+(
+    P_KX0,
+    P_KX1,
+    P_KR,
+    P_PB0,
+    P_PB1,
+    P_GAMMA,
+    P_SIGMA,
+    P_LAW,
+    P_E0,
+    P_DELTA,
+    P_THETA_MAX,
+    P_EPS,
+    P_AM00,
+    P_AM01,
+    P_AM10,
+    P_AM11,
+    P_BM0,
+    P_BM1,
+    P_U_MIN,
+    P_U_MAX,
+) = range(20)
+N_AXP = 20
+
+# Altitude PID parameter vector.
+A_MASS, A_G, A_KP, A_KI, A_KD, A_I_MIN, A_I_MAX, A_F_MIN, A_F_MAX, A_MIN_COS = range(10)
+N_ALTP = 10
+
+# Diagnostics vector: per axis block of N_DA values, then altitude, then flags.
+D_E0, D_E1, D_ENORM, D_EPB, D_MU, D_UNOM, D_UAD, D_THETA, D_XM0, D_XM1, D_PHI, D_RATE = range(12)
+N_DA = 12
+D_ALT_E = 3 * N_DA
+D_ALT_I = D_ALT_E + 1
+D_F_RAW = D_ALT_E + 2
+D_MEAS_BAD = D_ALT_E + 3
+N_DIAG = D_ALT_E + 4

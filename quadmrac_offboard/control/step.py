@@ -1,0 +1,345 @@
+"""The one control step: (state, measurement, command, dt) -> (setpoint, new state, diag).
+
+Three MRACs (roll, pitch, yaw: (28)-(29) with the configured update law, the reference
+model (23) integrated inside) and the altitude PID. ``control_step_into`` is the single
+implementation; ``control_step`` is its allocating, functional form. The batch simulator,
+the online controller and tlog replay all end up here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from quadmrac_offboard.control.laws import LAW_PROJECTION, clip_to_ball, law_rate
+from quadmrac_offboard.control.layout import (
+    A_F_MAX,
+    A_F_MIN,
+    A_G,
+    A_I_MAX,
+    A_I_MIN,
+    A_KD,
+    A_KI,
+    A_KP,
+    A_MASS,
+    A_MIN_COS,
+    C_FREEZE,
+    C_Z_REF,
+    D_ALT_E,
+    D_ALT_I,
+    D_E0,
+    D_E1,
+    D_ENORM,
+    D_EPB,
+    D_F_RAW,
+    D_MEAS_BAD,
+    D_MU,
+    D_PHI,
+    D_RATE,
+    D_THETA,
+    D_UAD,
+    D_UNOM,
+    D_XM0,
+    D_XM1,
+    M_PHI,
+    M_PHI_D,
+    M_PSI,
+    M_PSI_D,
+    M_THETA,
+    M_THETA_D,
+    M_Z,
+    M_Z_D,
+    N_DA,
+    N_DIAG,
+    N_MEAS,
+    N_STATE,
+    N_U,
+    P_AM00,
+    P_AM01,
+    P_AM10,
+    P_AM11,
+    P_BM0,
+    P_BM1,
+    P_DELTA,
+    P_E0,
+    P_EPS,
+    P_GAMMA,
+    P_KR,
+    P_KX0,
+    P_KX1,
+    P_LAW,
+    P_PB0,
+    P_PB1,
+    P_SIGMA,
+    P_THETA_MAX,
+    P_U_MAX,
+    P_U_MIN,
+    S_INIT,
+    S_PID_I,
+    S_THETA,
+    S_U_LAST,
+    S_XM,
+    S_YAW_RAW,
+    S_YAW_UNWRAP,
+    U_F,
+)
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def wrap_pi(a: float) -> float:
+    """Angle to [-π, π)."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+@njit(cache=True, inline="always")
+def _ref_model_rk4(
+    ap: np.ndarray, x0: float, x1: float, r: float, dt: float
+) -> tuple[float, float]:
+    """One RK4 step of ẋm = Am xm + Bm r with r held (zero-order hold)."""
+    a00 = ap[P_AM00]
+    a01 = ap[P_AM01]
+    a10 = ap[P_AM10]
+    a11 = ap[P_AM11]
+    b0 = ap[P_BM0] * r
+    b1 = ap[P_BM1] * r
+    k10 = a00 * x0 + a01 * x1 + b0
+    k11 = a10 * x0 + a11 * x1 + b1
+    y0 = x0 + 0.5 * dt * k10
+    y1 = x1 + 0.5 * dt * k11
+    k20 = a00 * y0 + a01 * y1 + b0
+    k21 = a10 * y0 + a11 * y1 + b1
+    y0 = x0 + 0.5 * dt * k20
+    y1 = x1 + 0.5 * dt * k21
+    k30 = a00 * y0 + a01 * y1 + b0
+    k31 = a10 * y0 + a11 * y1 + b1
+    y0 = x0 + dt * k30
+    y1 = x1 + dt * k31
+    k40 = a00 * y0 + a01 * y1 + b0
+    k41 = a10 * y0 + a11 * y1 + b1
+    n0 = x0 + dt / 6.0 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+    n1 = x1 + dt / 6.0 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+    return n0, n1
+
+
+@njit(cache=True, inline="always")
+def axis_step(
+    ap: np.ndarray,
+    state: np.ndarray,
+    axis: int,
+    x0: float,
+    x1: float,
+    r: float,
+    phi: float,
+    dt: float,
+    adapt: bool,
+    diag: np.ndarray,
+) -> float:
+    """One axis of (28)-(33): returns u and updates Θ̂ and xm of ``axis`` in ``state``."""
+    ix = S_XM + 2 * axis
+    it = S_THETA + axis
+    xm0 = state[ix]
+    xm1 = state[ix + 1]
+    e0 = x0 - xm0
+    e1 = x1 - xm1
+    epb = e0 * ap[P_PB0] + e1 * ap[P_PB1]
+    e_norm = math.sqrt(e0 * e0 + e1 * e1)
+    theta = state[it]
+    u_nom = ap[P_KX0] * x0 + ap[P_KX1] * x1 + ap[P_KR] * r
+    u_ad = -theta * phi
+    u = u_nom + u_ad
+    if u < ap[P_U_MIN]:
+        u = ap[P_U_MIN]
+    elif u > ap[P_U_MAX]:
+        u = ap[P_U_MAX]
+    mu = 0.0
+    rate = 0.0
+    if adapt:
+        law = int(ap[P_LAW])
+        rate, mu = law_rate(
+            law,
+            theta,
+            phi,
+            epb,
+            e_norm,
+            ap[P_GAMMA],
+            ap[P_SIGMA],
+            ap[P_E0],
+            ap[P_DELTA],
+            ap[P_THETA_MAX],
+            ap[P_EPS],
+        )
+        theta += dt * rate  # explicit Euler: the digital form of the continuous law
+        if law == LAW_PROJECTION:
+            theta = clip_to_ball(theta, ap[P_THETA_MAX])
+        state[it] = theta
+        n0, n1 = _ref_model_rk4(ap, xm0, xm1, r, dt)
+        state[ix] = n0
+        state[ix + 1] = n1
+    b = axis * N_DA
+    diag[b + D_PHI] = phi
+    diag[b + D_RATE] = rate
+    diag[b + D_E0] = e0
+    diag[b + D_E1] = e1
+    diag[b + D_ENORM] = e_norm
+    diag[b + D_EPB] = epb
+    diag[b + D_MU] = mu
+    diag[b + D_UNOM] = u_nom
+    diag[b + D_UAD] = u_ad
+    diag[b + D_THETA] = theta
+    diag[b + D_XM0] = xm0
+    diag[b + D_XM1] = xm1
+    return u
+
+
+@njit(cache=True, inline="always")
+def altitude_pid(
+    alt: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    z_ref: float,
+    dt: float,
+    adapt: bool,
+    diag: np.ndarray,
+) -> float:
+    """Thrust (N) = m (g + PID) / (cosφ cosθ), clipped, with conditional-integration anti-windup."""
+    e = z_ref - meas[M_Z]
+    i_term = state[S_PID_I]
+    acc = alt[A_KP] * e + alt[A_KI] * i_term - alt[A_KD] * meas[M_Z_D]  # D on measurement: no kick
+    tilt = math.cos(meas[M_PHI]) * math.cos(meas[M_THETA])
+    if tilt < alt[A_MIN_COS]:
+        tilt = alt[A_MIN_COS]
+    f_raw = alt[A_MASS] * (alt[A_G] + acc) / tilt
+    f = f_raw
+    if f > alt[A_F_MAX]:
+        f = alt[A_F_MAX]
+    elif f < alt[A_F_MIN]:
+        f = alt[A_F_MIN]
+    # Integrate only when that does not push further into saturation.
+    winding_up = (f_raw > alt[A_F_MAX] and e > 0.0) or (f_raw < alt[A_F_MIN] and e < 0.0)
+    if adapt and not winding_up:
+        i_term += e * dt
+        if i_term > alt[A_I_MAX]:
+            i_term = alt[A_I_MAX]
+        elif i_term < alt[A_I_MIN]:
+            i_term = alt[A_I_MIN]
+        state[S_PID_I] = i_term
+    diag[D_ALT_E] = e
+    diag[D_ALT_I] = i_term
+    diag[D_F_RAW] = f_raw
+    return f
+
+
+@njit(cache=True)
+def reset_state(state: np.ndarray, meas: np.ndarray, theta0: np.ndarray) -> None:
+    """Reference models start at the measured state; Θ̂ at ``theta0``; PID integrator at 0."""
+    state[:] = 0.0
+    state[S_XM + 0] = meas[M_PHI]
+    state[S_XM + 1] = meas[M_PHI_D]
+    state[S_XM + 2] = meas[M_THETA]
+    state[S_XM + 3] = meas[M_THETA_D]
+    state[S_XM + 4] = meas[M_PSI]
+    state[S_XM + 5] = meas[M_PSI_D]
+    for i in range(3):
+        state[S_THETA + i] = theta0[i]
+    state[S_YAW_RAW] = meas[M_PSI]
+    state[S_YAW_UNWRAP] = meas[M_PSI]
+    state[S_INIT] = 1.0
+
+
+@njit(cache=True)
+def resync_reference(state: np.ndarray, meas: np.ndarray) -> None:
+    """Put every reference model at the measured state (recovery after a link loss)."""
+    state[S_XM + 0] = meas[M_PHI]
+    state[S_XM + 1] = meas[M_PHI_D]
+    state[S_XM + 2] = meas[M_THETA]
+    state[S_XM + 3] = meas[M_THETA_D]
+    state[S_XM + 4] = state[S_YAW_UNWRAP]
+    state[S_XM + 5] = meas[M_PSI_D]
+
+
+@njit(cache=True)
+def control_step_into(
+    axp: np.ndarray,
+    alt: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    cmd: np.ndarray,
+    dt: float,
+    u_out: np.ndarray,
+    diag: np.ndarray,
+) -> None:
+    """In-place control step: updates ``state``, writes ``u_out`` (N_U) and ``diag`` (N_DIAG).
+
+    A measurement with a NaN/Inf, or a dt that is not a positive finite number, changes
+    nothing: the last setpoint is repeated and ``diag[D_MEAS_BAD]`` is set to 1.
+    """
+    bad = False
+    for k in range(meas.shape[0]):
+        if not math.isfinite(meas[k]):
+            bad = True
+    for k in range(cmd.shape[0]):
+        if not math.isfinite(cmd[k]):
+            bad = True
+    if not (dt > 0.0 and math.isfinite(dt)):
+        bad = True
+    if bad:
+        for k in range(N_U):
+            u_out[k] = state[S_U_LAST + k]
+        diag[D_MEAS_BAD] = 1.0
+        return
+    diag[D_MEAS_BAD] = 0.0
+    adapt = cmd[C_FREEZE] == 0.0
+    # Unwrap yaw so that a ±π crossing is not a 2π error step.
+    raw = meas[M_PSI]
+    psi = state[S_YAW_UNWRAP] + wrap_pi(raw - state[S_YAW_RAW])
+    state[S_YAW_RAW] = raw
+    state[S_YAW_UNWRAP] = psi
+    phi_d = meas[M_PHI_D]
+    theta_d = meas[M_THETA_D]
+    psi_d = meas[M_PSI_D]
+    # Regressors Φi of (18)-(20): the coupling terms.
+    u_out[1] = axis_step(
+        axp[0], state, 0, meas[M_PHI], phi_d, cmd[0], theta_d * psi_d, dt, adapt, diag
+    )
+    u_out[2] = axis_step(
+        axp[1], state, 1, meas[M_THETA], theta_d, cmd[1], phi_d * psi_d, dt, adapt, diag
+    )
+    u_out[3] = axis_step(axp[2], state, 2, psi, psi_d, cmd[2], phi_d * theta_d, dt, adapt, diag)
+    u_out[U_F] = altitude_pid(alt, state, meas, cmd[C_Z_REF], dt, adapt, diag)
+    for k in range(N_U):
+        state[S_U_LAST + k] = u_out[k]
+
+
+@njit(cache=True)
+def control_step(
+    axp: np.ndarray,
+    alt: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    cmd: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Functional form: returns (setpoint, new state, diagnostics); ``state`` is untouched."""
+    new_state = state.copy()
+    u = np.zeros(N_U)
+    diag = np.zeros(N_DIAG)
+    control_step_into(axp, alt, new_state, meas, cmd, dt, u, diag)
+    return u, new_state, diag
+
+
+__all__ = [
+    "N_DIAG",
+    "N_MEAS",
+    "N_STATE",
+    "altitude_pid",
+    "axis_step",
+    "control_step",
+    "control_step_into",
+    "reset_state",
+    "resync_reference",
+    "wrap_pi",
+]

@@ -1,0 +1,1 @@
+"""Batch experiments: the compiled closed loop, the paper's runs, tables and figures."""

@@ -1,0 +1,149 @@
+"""PNG figures analogous to the paper's Figs. 1-19 (matplotlib, no screen needed)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+
+from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.experiments.simulate import RunResult
+
+_ANGLE = {"roll": ("phi", "φ"), "pitch": ("theta", "θ"), "yaw": ("psi", "ψ")}
+_TORQUE = {
+    "roll": ("u_tx", "u1 = τx (N)"),
+    "pitch": ("u_ty", "u2 = τy (N)"),
+    "yaw": ("u_tz", "u3 = τz (N·m)"),
+}
+
+
+def _save(fig: Any, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def theta_hat(r: RunResult, title: str, path: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    t = r.col("t")
+    for ax, name in zip(axs, AXES, strict=True):
+        ax.plot(t, r.col(f"theta_hat_{name}"), label="Θ̂ (estimate)")
+        ax.axhline(r.metrics.axes[name].theta_ideal, color="k", ls="--", label="Θ (ideal)")
+        ax.set_ylabel(f"Θ̂ {name}")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axs[-1].set_xlabel("time (s)")
+    axs[0].set_title(title)
+    return _save(fig, path)
+
+
+def tracking(r: RunResult, axis: str, title: str, path: Path) -> Path:
+    col, sym = _ANGLE[axis]
+    fig, ax = plt.subplots(figsize=(7, 3.2))
+    t = r.col("t")
+    ax.plot(t, r.col(f"r_{axis}"), color="0.6", lw=1, label="command r")
+    ax.plot(t, r.col(f"xm_{axis}"), "--", color="k", lw=1.2, label=f"reference model {sym}m")
+    ax.plot(t, r.col(col), lw=1, label=f"response {sym}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"{sym} (rad)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper right", fontsize=8)
+    return _save(fig, path)
+
+
+def errors(r: RunResult, title: str, path: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    t = r.col("t")
+    for ax, name in zip(axs, AXES, strict=True):
+        ax.plot(t, r.col(f"e_norm_{name}"), lw=0.8, label="‖e(t)‖")
+        ax.set_ylabel(f"‖e‖ {name}")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    axs[-1].set_xlabel("time (s)")
+    axs[0].set_title(title)
+    return _save(fig, path)
+
+
+def torques(r: RunResult, title: str, path: Path) -> Path:
+    fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
+    t = r.col("t")
+    for ax, name in zip(axs, AXES, strict=True):
+        col, label = _TORQUE[name]
+        ax.plot(t, r.col(col), lw=0.8, label=label)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axs[-1].set_xlabel("time (s)")
+    axs[0].set_title(title)
+    return _save(fig, path)
+
+
+def paper_figures(
+    results: dict[str, RunResult], out: Path, progress: Callable[[str], None] | None = None
+) -> list[Path]:
+    """Figs. 1-19 from the runs of :data:`quadmrac_offboard.experiments.paper.RUNS`."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+
+    def note(name: str) -> None:
+        if progress:
+            progress(name)
+
+    clean = results["emod_sigma0.1_clean"]
+    pert = results["emod_sigma0.1_perturbed"]
+    sdz = results["smooth_deadzone_perturbed"]
+    groups = (
+        (clean, "e-mod σ = 0.1, unperturbed", 1),
+        (pert, "e-mod σ = 0.1, perturbed", 6),
+        (sdz, "smooth dead-zone δ = 0.9, e0 = 0.01, perturbed", 14),
+    )
+    for r, label, first in groups:
+        note(f"fig{first:02d}")
+        paths.append(
+            theta_hat(r, f"Fig. {first}: Θ̂, {label}", out / f"fig{first:02d}_theta_hat.png")
+        )
+        for k, axis in enumerate(AXES):
+            n = first + 1 + k
+            note(f"fig{n:02d}")
+            paths.append(
+                tracking(
+                    r,
+                    axis,
+                    f"Fig. {n}: {axis} tracking, {label}",
+                    out / f"fig{n:02d}_{axis}_tracking.png",
+                )
+            )
+        n = first + 4
+        if r is not clean:
+            note(f"fig{n:02d}")
+            paths.append(
+                errors(r, f"Fig. {n}: tracking errors, {label}", out / f"fig{n:02d}_errors.png")
+            )
+            n += 1
+        note(f"fig{n:02d}")
+        paths.append(
+            torques(r, f"Fig. {n}: control torques, {label}", out / f"fig{n:02d}_torques.png")
+        )
+    note("fig12")
+    paths.append(
+        theta_hat(
+            results["emod_sigma0.001_perturbed"],
+            "Fig. 12: Θ̂, e-mod σ = 0.001, perturbed",
+            out / "fig12_theta_hat.png",
+        )
+    )
+    note("fig13")
+    paths.append(
+        theta_hat(
+            results["emod_sigma0.3_perturbed"],
+            "Fig. 13: Θ̂, e-mod σ = 0.3, perturbed",
+            out / "fig13_theta_hat.png",
+        )
+    )
+    return paths

@@ -1,0 +1,242 @@
+"""Compiled closed loop: plant (sim_bridge) + the one control step, for batch runs.
+
+``run_kernel`` simulates one run and accumulates the tables' norms on the fly (so a batch
+of thousands of runs needs no traces); it can also record traces for figures.
+``run_many`` runs a batch in parallel (numba prange), one independent seeded stream each.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from quadmrac_offboard.control.layout import (
+    D_ENORM,
+    D_MU,
+    D_THETA,
+    D_XM0,
+    D_XM1,
+    N_CMD,
+    N_DA,
+    N_DIAG,
+    N_MEAS,
+    N_STATE,
+    N_U,
+    S_THETA,
+)
+from quadmrac_offboard.control.step import control_step_into, reset_state
+from sim_bridge.disturbances import draw_sensor_noise, draw_zeta, measure
+from sim_bridge.dynamics import N_X, X_Z, rk4_step
+
+# Command shape codes.
+CMD_CONSTANT, CMD_SQUARE, CMD_SINE, CMD_STEP = range(4)
+CMD_CODES = {"constant": CMD_CONSTANT, "square": CMD_SQUARE, "sine": CMD_SINE, "step": CMD_STEP}
+# Command parameter columns (rows: roll, pitch, yaw, altitude).
+K_KIND, K_AMP, K_PERIOD, K_OFFSET, K_DELAY = range(5)
+N_K = 5
+
+# Metrics vector.
+MT_SUM_E2 = 0  # + axis: Σ‖e_k‖² over samples
+MT_SUP_E = 3  # + axis: sup ‖e(t)‖, t >= sup_after
+MT_SUM_TH2 = 6  # + axis: Σ Θ̃_k²
+MT_SUP_TH = 9  # + axis: sup |Θ̃(t)|, t >= sup_after
+MT_THETA_FINAL = 12  # + axis
+MT_N = 15  # number of samples
+MT_ALT_SUM_E2 = 16
+MT_Z_FINAL = 17
+MT_DIVERGED = 18  # 1 if the state became non-finite (run stopped there)
+MT_T_END = 19  # simulated time reached
+MT_MAX_THETA_ABS = 20  # + axis: max |Θ̂(t)| over the whole run
+N_MT = 23
+
+REC_COLUMNS = (
+    ["t"]
+    + ["phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d"]
+    + ["xm_roll", "xm_roll_d", "xm_pitch", "xm_pitch_d", "xm_yaw", "xm_yaw_d"]
+    + ["r_roll", "r_pitch", "r_yaw", "r_z"]
+    + ["theta_hat_roll", "theta_hat_pitch", "theta_hat_yaw"]
+    + ["u_f", "u_tx", "u_ty", "u_tz"]
+    + ["e_norm_roll", "e_norm_pitch", "e_norm_yaw"]
+    + ["mu_roll", "mu_pitch", "mu_yaw"]
+    + ["w1", "w2", "w3", "w4"]
+)
+N_REC = len(REC_COLUMNS)
+
+
+@njit(cache=True)
+def command_at(cp: np.ndarray, t: float, out: np.ndarray) -> None:
+    """r(t) for the four channels from the (4, N_K) command parameters."""
+    for c in range(4):
+        kind = int(cp[c, K_KIND])
+        v = cp[c, K_OFFSET]
+        tau = t - cp[c, K_DELAY]
+        if tau >= 0.0 and kind != CMD_CONSTANT:
+            a = cp[c, K_AMP]
+            if kind == CMD_SQUARE:
+                s = math.sin(2.0 * math.pi * tau / cp[c, K_PERIOD])
+                v += a if s >= 0.0 else -a
+            elif kind == CMD_SINE:
+                v += a * math.sin(2.0 * math.pi * tau / cp[c, K_PERIOD])
+            else:  # CMD_STEP
+                v += a
+        out[c] = v
+
+
+@njit(cache=True)
+def run_kernel(
+    pl: np.ndarray,
+    axp: np.ndarray,
+    alt: np.ndarray,
+    theta0: np.ndarray,
+    theta_ideal: np.ndarray,
+    cp: np.ndarray,
+    zeta_std: np.ndarray,
+    zeta_max: float,
+    zeta_hold: int,
+    sens_std: np.ndarray,
+    sens_hold: int,
+    x0: np.ndarray,
+    n_steps: int,
+    ctrl_every: int,
+    dt: float,
+    metric_every: int,
+    sup_start: int,
+    record_every: int,
+    rec: np.ndarray,
+    metrics: np.ndarray,
+    rng: np.ndarray,
+) -> None:
+    """One closed-loop run of ``n_steps`` physics steps; ``rec`` may have 0 rows."""
+    x = x0.copy()
+    work = np.zeros((6, N_X))
+    state = np.zeros(N_STATE)
+    meas = np.zeros(N_MEAS)
+    cmd = np.zeros(N_CMD)
+    r4 = np.zeros(4)
+    u = np.zeros(N_U)
+    diag = np.zeros(N_DIAG)
+    zeta = np.zeros(6)
+    noise = np.zeros(8)
+    metrics[:] = 0.0
+    n_rec = rec.shape[0]
+    ctrl_dt = dt * ctrl_every
+    draw_sensor_noise(rng, sens_std, noise)
+    measure(x, noise, meas)
+    reset_state(state, meas, theta0)
+    for k in range(n_steps):
+        t = k * dt
+        if k % zeta_hold == 0:
+            draw_zeta(rng, zeta_std, zeta_max, zeta)
+        if k % sens_hold == 0 and k > 0:
+            draw_sensor_noise(rng, sens_std, noise)
+        if k % ctrl_every == 0:
+            measure(x, noise, meas)
+            command_at(cp, t, r4)
+            for c in range(4):
+                cmd[c] = r4[c]
+            control_step_into(axp, alt, state, meas, cmd, ctrl_dt, u, diag)
+            for i in range(3):
+                th = diag[i * N_DA + D_THETA]
+                if abs(th) > metrics[MT_MAX_THETA_ABS + i]:
+                    metrics[MT_MAX_THETA_ABS + i] = abs(th)
+        if k % metric_every == 0:
+            metrics[MT_N] += 1.0
+            for i in range(3):
+                en = diag[i * N_DA + D_ENORM]
+                th = diag[i * N_DA + D_THETA] - theta_ideal[i]
+                metrics[MT_SUM_E2 + i] += en * en
+                metrics[MT_SUM_TH2 + i] += th * th
+                if k >= sup_start:
+                    if en > metrics[MT_SUP_E + i]:
+                        metrics[MT_SUP_E + i] = en
+                    if abs(th) > metrics[MT_SUP_TH + i]:
+                        metrics[MT_SUP_TH + i] = abs(th)
+            ez = r4[3] - x[X_Z]
+            metrics[MT_ALT_SUM_E2] += ez * ez
+        if record_every > 0 and k % record_every == 0:
+            j = k // record_every
+            if j < n_rec:
+                row = rec[j]
+                row[0] = t
+                for q in range(8):
+                    row[1 + q] = x[q]
+                for i in range(3):
+                    row[9 + 2 * i] = diag[i * N_DA + D_XM0]
+                    row[10 + 2 * i] = diag[i * N_DA + D_XM1]
+                for c in range(4):
+                    row[15 + c] = r4[c]
+                for i in range(3):
+                    row[19 + i] = diag[i * N_DA + D_THETA]
+                for c in range(4):
+                    row[22 + c] = u[c]
+                for i in range(3):
+                    row[26 + i] = diag[i * N_DA + D_ENORM]
+                    row[29 + i] = diag[i * N_DA + D_MU]
+                for q in range(4):
+                    row[32 + q] = x[8 + q]
+        rk4_step(pl, x, u, zeta, dt, work)
+        finite = True
+        for q in range(N_X):
+            if not math.isfinite(x[q]):
+                finite = False
+        if not finite:
+            metrics[MT_DIVERGED] = 1.0
+            metrics[MT_T_END] = (k + 1) * dt
+            return
+    for i in range(3):
+        metrics[MT_THETA_FINAL + i] = state[S_THETA + i]
+    metrics[MT_Z_FINAL] = x[X_Z]
+    metrics[MT_T_END] = n_steps * dt
+
+
+@njit(cache=True, parallel=True)
+def run_many(
+    pl: np.ndarray,
+    axp: np.ndarray,
+    alt: np.ndarray,
+    theta0: np.ndarray,
+    theta_ideal: np.ndarray,
+    cp: np.ndarray,
+    zeta_std: np.ndarray,
+    zeta_max: np.ndarray,
+    zeta_hold: int,
+    sens_std: np.ndarray,
+    sens_hold: int,
+    x0: np.ndarray,
+    n_steps: int,
+    ctrl_every: int,
+    dt: float,
+    metric_every: int,
+    sup_start: int,
+    metrics: np.ndarray,
+    rngs: np.ndarray,
+) -> None:
+    """A batch: every per-run input carries a leading run axis; no traces are recorded."""
+    n = metrics.shape[0]
+    for j in prange(n):
+        rec = np.zeros((0, N_REC))
+        run_kernel(
+            pl[j],
+            axp[j],
+            alt[j],
+            theta0[j],
+            theta_ideal[j],
+            cp[j],
+            zeta_std[j],
+            zeta_max[j],
+            zeta_hold,
+            sens_std[j],
+            sens_hold,
+            x0[j],
+            n_steps,
+            ctrl_every,
+            dt,
+            metric_every,
+            sup_start,
+            0,
+            rec,
+            metrics[j],
+            rngs[j],
+        )

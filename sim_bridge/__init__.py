@@ -1,0 +1,4 @@
+"""The vehicle side: the paper's quadrotor plant, sensors and (later) the MAVLink vehicle.
+
+Never imports ``quadmrac_offboard.control``: the plant knows nothing of the controller.
+"""

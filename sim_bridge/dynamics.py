@@ -1,0 +1,263 @@
+"""The paper's quadrotor: equations (9)-(12), rotor mixing (8), rotor limits and lag.
+
+``derivatives`` is the pure f(x, inputs, params) -> ẋ; ``rk4_step`` integrates it over
+one fixed step with the inputs held. Parameters travel as a flat float64 vector
+(``PL_*`` indices) so the same compiled code serves batch runs and the live simulator.
+
+State (N_X = 12): φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż (z up) and the four rotor speeds ϖ1..ϖ4 (rad/s).
+Input: the controller's [F (N), τx, τy (differential thrust, N), τz (N·m)].
+ζ (6 values): the process perturbation of (18), added to (angle, rate) derivatives per axis.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+X_PHI, X_PHI_D, X_THETA, X_THETA_D, X_PSI, X_PSI_D, X_Z, X_Z_D = range(8)
+X_W = 8  # first rotor speed
+N_X = 12
+
+(
+    PL_MASS,
+    PL_ARM,
+    PL_JX,
+    PL_JY,
+    PL_JZ,
+    PL_G,
+    PL_B,
+    PL_KAPPA,
+    PL_JR,
+    PL_W_MIN,
+    PL_W_MAX,
+    PL_TAU_M,
+    PL_MODEL,
+    PL_GYRO,
+    PL_GROUND,
+    # Derived coefficients (filled by refresh_derived): saves divisions in the hot loop.
+    PL_CX,  # (Jy - Jz)/Jx
+    PL_CY,  # (Jz - Jx)/Jy
+    PL_CZ,  # (Jx - Jy)/Jz
+    PL_RX,  # Jr/Jx
+    PL_RY,  # Jr/Jy
+    PL_LX,  # l/Jx
+    PL_LY,  # l/Jy
+    PL_IZ,  # 1/Jz
+    PL_IM,  # 1/m
+) = range(24)
+N_PL = 24
+
+MODEL_FULL = 0  # (9)-(12) driven through the rotor mixing (8), limits and optional lag
+MODEL_DECENTRALIZED = 1  # (18)-(20): u goes straight in, no gyroscopic term, no limits
+
+
+@njit(cache=True)
+def rotor_speed_command(p: np.ndarray, u: np.ndarray, w_out: np.ndarray) -> None:
+    """Invert the mixing (8) for rotor speeds, each clipped to [ϖmin, ϖmax].
+
+    With Fi = b ϖi²: F = ΣFi, τx = F4 - F2, τy = F3 - F1, τz = (κ/b)(F1 - F2 + F3 - F4).
+    """
+    b = p[PL_B]
+    kb = p[PL_KAPPA] / b
+    f = u[0]
+    y = u[3] / kb
+    s13 = 0.5 * (f + y)
+    s24 = 0.5 * (f - y)
+    fi0 = 0.5 * (s13 - u[2])
+    fi2 = 0.5 * (s13 + u[2])
+    fi1 = 0.5 * (s24 - u[1])
+    fi3 = 0.5 * (s24 + u[1])
+    w2min = p[PL_W_MIN] * p[PL_W_MIN]
+    w2max = p[PL_W_MAX] * p[PL_W_MAX]
+    for i, fi in enumerate((fi0, fi1, fi2, fi3)):
+        w2 = fi / b
+        if w2 < w2min:
+            w2 = w2min
+        elif w2 > w2max:
+            w2 = w2max
+        w_out[i] = math.sqrt(w2)
+
+
+@njit(cache=True)
+def refresh_derived(p: np.ndarray) -> None:
+    """Recompute the derived coefficients after a change of m, l, J or Jr (e.g. mid-flight)."""
+    jx = p[PL_JX]
+    jy = p[PL_JY]
+    jz = p[PL_JZ]
+    p[PL_CX] = (jy - jz) / jx
+    p[PL_CY] = (jz - jx) / jy
+    p[PL_CZ] = (jx - jy) / jz
+    p[PL_RX] = p[PL_JR] / jx
+    p[PL_RY] = p[PL_JR] / jy
+    p[PL_LX] = p[PL_ARM] / jx
+    p[PL_LY] = p[PL_ARM] / jy
+    p[PL_IZ] = 1.0 / jz
+    p[PL_IM] = 1.0 / p[PL_MASS]
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def derivatives(
+    p: np.ndarray,
+    x: np.ndarray,
+    w_cmd: np.ndarray,
+    u: np.ndarray,
+    zeta: np.ndarray,
+    xdot: np.ndarray,
+) -> None:
+    """ẋ of (9)-(12) (full) or (18)-(20) (decentralized), plus ζ, written into ``xdot``."""
+    phi_d = x[X_PHI_D]
+    theta_d = x[X_THETA_D]
+    psi_d = x[X_PSI_D]
+    if p[PL_MODEL] == MODEL_DECENTRALIZED:
+        f = u[0]
+        tx = u[1]
+        ty = u[2]
+        tz = u[3]
+        wr = 0.0
+        for i in range(4):
+            xdot[X_W + i] = 0.0
+    else:
+        tau = p[PL_TAU_M]
+        if tau > 0.0:
+            for i in range(4):
+                xdot[X_W + i] = (w_cmd[i] - x[X_W + i]) / tau
+            w1 = x[X_W]
+            w2 = x[X_W + 1]
+            w3 = x[X_W + 2]
+            w4 = x[X_W + 3]
+        else:
+            for i in range(4):
+                xdot[X_W + i] = 0.0
+            w1 = w_cmd[0]
+            w2 = w_cmd[1]
+            w3 = w_cmd[2]
+            w4 = w_cmd[3]
+        b = p[PL_B]
+        k = p[PL_KAPPA]
+        q1 = w1 * w1
+        q2 = w2 * w2
+        q3 = w3 * w3
+        q4 = w4 * w4
+        f = b * (q1 + q2 + q3 + q4)
+        tx = b * (q4 - q2)
+        ty = b * (q3 - q1)
+        tz = k * (q1 - q2 + q3 - q4)
+        wr = (-w1 + w2 - w3 + w4) if p[PL_GYRO] != 0.0 else 0.0
+    xdot[X_PHI] = phi_d + zeta[0]
+    xdot[X_PHI_D] = p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1]
+    xdot[X_THETA] = theta_d + zeta[2]
+    xdot[X_THETA_D] = p[PL_CY] * phi_d * psi_d + p[PL_RY] * wr * phi_d + p[PL_LY] * ty + zeta[3]
+    xdot[X_PSI] = psi_d + zeta[4]
+    xdot[X_PSI_D] = p[PL_CZ] * theta_d * phi_d + p[PL_IZ] * tz + zeta[5]
+    xdot[X_Z] = x[X_Z_D]
+    xdot[X_Z_D] = -p[PL_G] + math.cos(x[X_THETA]) * math.cos(x[X_PHI]) * f * p[PL_IM]
+
+
+@njit(cache=True)
+def rk4_step(
+    p: np.ndarray,
+    x: np.ndarray,
+    u: np.ndarray,
+    zeta: np.ndarray,
+    dt: float,
+    work: np.ndarray,
+) -> None:
+    """Advance ``x`` in place by ``dt`` with u and ζ held; ``work`` is (6, N_X) scratch
+    (see :func:`new_work`).
+
+    The rotor speed command is computed once per step from u (the motors' ESC input is
+    sampled). Without motor lag the rotor speeds are algebraic and are stored as commanded.
+    Ground: z is kept >= 0 with no downward speed on the ground.
+    """
+    w_cmd = work[5, 0:4]
+    if p[PL_MODEL] != MODEL_DECENTRALIZED:
+        rotor_speed_command(p, u, w_cmd)
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    y = work[4]
+    n = x.shape[0]
+    derivatives(p, x, w_cmd, u, zeta, k1)
+    for i in range(n):
+        y[i] = x[i] + 0.5 * dt * k1[i]
+    derivatives(p, y, w_cmd, u, zeta, k2)
+    for i in range(n):
+        y[i] = x[i] + 0.5 * dt * k2[i]
+    derivatives(p, y, w_cmd, u, zeta, k3)
+    for i in range(n):
+        y[i] = x[i] + dt * k3[i]
+    derivatives(p, y, w_cmd, u, zeta, k4)
+    for i in range(n):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    if p[PL_MODEL] != MODEL_DECENTRALIZED and p[PL_TAU_M] <= 0.0:
+        for i in range(4):
+            x[X_W + i] = w_cmd[i]
+    if p[PL_GROUND] != 0.0 and x[X_Z] < 0.0:
+        x[X_Z] = 0.0
+        if x[X_Z_D] < 0.0:
+            x[X_Z_D] = 0.0
+
+
+def ideal_theta(p: np.ndarray) -> np.ndarray:
+    """Θ of the decentralized model (PAPER.md §2 table): ((Jy-Jz)/l, (Jz-Jx)/l, Jx-Jy)."""
+    return np.array(
+        [
+            (p[PL_JY] - p[PL_JZ]) / p[PL_ARM],
+            (p[PL_JZ] - p[PL_JX]) / p[PL_ARM],
+            p[PL_JX] - p[PL_JY],
+        ]
+    )
+
+
+def control_effectiveness(p: np.ndarray) -> np.ndarray:
+    """Λ per axis: (l/Jx, l/Jy, 1/Jz)."""
+    return np.array([p[PL_ARM] / p[PL_JX], p[PL_ARM] / p[PL_JY], 1.0 / p[PL_JZ]])
+
+
+def plant_vector(
+    *,
+    mass_kg: float,
+    arm_m: float,
+    jx_kgm2: float,
+    jy_kgm2: float,
+    jz_kgm2: float,
+    g_mps2: float,
+    thrust_coeff: float,
+    drag_coeff: float,
+    rotor_inertia_kgm2: float,
+    rotor_min_rad_s: float,
+    rotor_max_rad_s: float,
+    motor_tau_s: float,
+    model: str,
+    gyroscopic: bool,
+    ground: bool,
+) -> np.ndarray:
+    """The flat parameter vector of :func:`derivatives` from named, unit-carrying values."""
+    p = np.zeros(N_PL)
+    p[PL_MASS] = mass_kg
+    p[PL_ARM] = arm_m
+    p[PL_JX] = jx_kgm2
+    p[PL_JY] = jy_kgm2
+    p[PL_JZ] = jz_kgm2
+    p[PL_G] = g_mps2
+    p[PL_B] = thrust_coeff
+    p[PL_KAPPA] = drag_coeff
+    p[PL_JR] = rotor_inertia_kgm2
+    p[PL_W_MIN] = rotor_min_rad_s
+    p[PL_W_MAX] = rotor_max_rad_s
+    p[PL_TAU_M] = motor_tau_s
+    if model not in ("full", "decentralized"):
+        raise ValueError(f"plant model must be 'full' or 'decentralized', got {model!r}")
+    p[PL_MODEL] = MODEL_FULL if model == "full" else MODEL_DECENTRALIZED
+    p[PL_GYRO] = 1.0 if gyroscopic else 0.0
+    p[PL_GROUND] = 1.0 if ground else 0.0
+    refresh_derived(p)
+    return p
+
+
+def hover_rotor_speed(p: np.ndarray) -> float:
+    """ϖ at which four rotors carry the weight."""
+    return float(np.sqrt(p[PL_MASS] * p[PL_G] / (4.0 * p[PL_B])))

@@ -1,0 +1,93 @@
+"""The plant: mixing (8) inverts, hover is an equilibrium, the RNG is seeded."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from quadmrac_offboard.config import PlantConfig
+from quadmrac_offboard.experiments.simulate import plant_of
+from sim_bridge import rng
+from sim_bridge.dynamics import (
+    N_X,
+    PL_B,
+    PL_KAPPA,
+    X_W,
+    hover_rotor_speed,
+    rk4_step,
+    rotor_speed_command,
+)
+
+
+def plant(**kw):  # type: ignore[no-untyped-def]
+    from quadmrac_offboard.config import ExperimentConfig
+
+    return plant_of(ExperimentConfig(plant=PlantConfig(**kw)))
+
+
+@given(f=st.floats(5, 30), tx=st.floats(-1, 1), ty=st.floats(-1, 1), tz=st.floats(-0.05, 0.05))
+def test_mixing_round_trip(f: float, tx: float, ty: float, tz: float) -> None:
+    p = plant()
+    w = np.zeros(4)
+    rotor_speed_command(p, np.array([f, tx, ty, tz]), w)
+    q = w**2
+    b, k = p[PL_B], p[PL_KAPPA]
+    got = [b * q.sum(), b * (q[3] - q[1]), b * (q[2] - q[0]), k * (q[0] - q[1] + q[2] - q[3])]
+    np.testing.assert_allclose(got, [f, tx, ty, tz], rtol=1e-9, atol=1e-9)
+
+
+def test_rotor_limits_clip() -> None:
+    p = plant(rotor_max_rad_s=700.0)
+    w = np.zeros(4)
+    rotor_speed_command(p, np.array([100.0, 0, 0, 0]), w)
+    assert np.all(w == 700.0)
+    rotor_speed_command(p, np.array([-5.0, 0, 0, 0]), w)
+    assert np.all(w == 0.0)
+
+
+def test_hover_is_equilibrium() -> None:
+    for tau in (0.0, 0.02):
+        p = plant(motor_tau_s=tau)
+        x = np.zeros(N_X)
+        x[6] = 1.0
+        x[X_W:] = hover_rotor_speed(p)
+        u = np.array([1.79 * 9.81, 0, 0, 0])
+        work = np.zeros((6, N_X))
+        for _ in range(1000):
+            rk4_step(p, x, u, np.zeros(6), 0.001, work)
+        np.testing.assert_allclose(x[:8], [0, 0, 0, 0, 0, 0, 1.0, 0], atol=1e-9)
+
+
+def test_motor_lag_is_first_order() -> None:
+    p = plant(motor_tau_s=0.05)
+    x = np.zeros(N_X)
+    x[X_W:] = 500.0
+    u = np.array([1.79 * 9.81, 0, 0, 0])  # command: hover speed
+    w_hover = hover_rotor_speed(p)
+    work = np.zeros((6, N_X))
+    for _ in range(50):  # one time constant
+        rk4_step(p, x, u, np.zeros(6), 0.001, work)
+    frac = (x[X_W] - 500.0) / (w_hover - 500.0)
+    assert abs(frac - (1 - np.exp(-1))) < 1e-3
+
+
+def test_ground_keeps_z_non_negative() -> None:
+    p = plant()
+    x = np.zeros(N_X)
+    work = np.zeros((6, N_X))
+    for _ in range(100):
+        rk4_step(p, x, np.zeros(4), np.zeros(6), 0.001, work)
+    assert x[6] == 0.0 and x[7] == 0.0
+
+
+def test_rng_seeded_and_streams_differ() -> None:
+    a = rng.new_state(7)
+    b = rng.new_state(7)
+    c = rng.new_state(7, stream=1)
+    xa = [rng.normal(a) for _ in range(1000)]
+    xb = [rng.normal(b) for _ in range(1000)]
+    xc = [rng.normal(c) for _ in range(1000)]
+    assert xa == xb
+    assert xa != xc
+    assert abs(np.mean(xa)) < 0.1 and abs(np.std(xa) - 1) < 0.1

@@ -1,0 +1,90 @@
+"""The one step function: functional and in-place forms agree; bad input changes nothing."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadmrac_offboard.control.build import build_controller
+from quadmrac_offboard.control.controller import MracController
+from quadmrac_offboard.control.layout import D_MEAS_BAD, N_DIAG, N_STATE, N_U, S_THETA
+from quadmrac_offboard.control.step import control_step, control_step_into, reset_state
+
+
+def vectors(cfg):  # type: ignore[no-untyped-def]
+    return build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
+
+
+def test_functional_and_in_place_agree(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    v = vectors(paper_cfg)
+    rng = np.random.default_rng(3)
+    state = np.zeros(N_STATE)
+    meas0 = np.zeros(8)
+    reset_state(state, meas0, v.theta0)
+    s_in = state.copy()
+    u_in = np.zeros(N_U)
+    d_in = np.zeros(N_DIAG)
+    for _ in range(200):
+        meas = rng.normal(0, 0.1, 8)
+        cmd = np.array([0.1, -0.1, 0.0, 1.0, 0.0])
+        u, state_new, diag = control_step(v.axp, v.alt, state, meas, cmd, 0.004)
+        control_step_into(v.axp, v.alt, s_in, meas, cmd, 0.004, u_in, d_in)
+        np.testing.assert_array_equal(u, u_in)
+        np.testing.assert_array_equal(state_new, s_in)
+        np.testing.assert_array_equal(diag, d_in)
+        assert not np.array_equal(state_new, state)  # the functional form copies
+        state = state_new
+
+
+def test_nan_measurement_and_bad_dt_change_nothing(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    c = MracController(vectors(paper_cfg))
+    cmd = np.array([0.1, 0.0, 0.0, 1.0])
+    good = np.array([0.01, 0.1, 0.02, -0.1, 0.0, 0.05, 0.5, 0.0])
+    u_good = c.step(good, cmd, 0.004).copy()
+    before = c.state.copy()
+    for meas, dt in (
+        (np.where(np.arange(8) == 3, math.nan, good), 0.004),
+        (np.where(np.arange(8) == 6, math.inf, good), 0.004),
+        (good, 0.0),
+        (good, -1.0),
+        (good, math.nan),
+    ):
+        u = c.step(meas, cmd, dt)
+        assert c.diag[D_MEAS_BAD] == 1.0
+        np.testing.assert_array_equal(u, u_good)
+        np.testing.assert_array_equal(c.state, before)
+    c.step(good, cmd, 0.004)
+    assert c.diag[D_MEAS_BAD] == 0.0
+
+
+def test_freeze_holds_adaptation_and_reference(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    c = MracController(vectors(paper_cfg))
+    meas = np.array([0.1, 0.5, -0.1, 0.4, 0.0, 0.3, 0.5, 0.0])
+    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004)
+    held = c.state.copy()
+    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004, freeze=True)
+    np.testing.assert_array_equal(c.state[: S_THETA + 3], held[: S_THETA + 3])
+    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004)
+    assert not np.array_equal(c.state[: S_THETA + 3], held[: S_THETA + 3])
+
+
+def test_yaw_wrap_is_not_an_error_step(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    c = MracController(vectors(paper_cfg))
+    meas = np.array([0, 0, 0, 0, math.pi - 0.001, 0, 1, 0.0])
+    c.step(meas, [0, 0, math.pi - 0.001, 1.0], 0.004)
+    meas2 = meas.copy()
+    meas2[4] = -math.pi + 0.001  # crossed ±π: 0.002 rad of motion, not -2π
+    c.step(meas2, [0, 0, math.pi - 0.001, 1.0], 0.004)
+    assert c.e_norm()[2] < 0.01
+
+
+def test_set_law_checks(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    import pytest
+
+    c = MracController(vectors(paper_cfg))
+    c.set_law("sigma", sigma=0.01)
+    with pytest.raises(ValueError, match="unknown update law"):
+        c.set_law("fast")
+    with pytest.raises(ValueError, match="sigma"):
+        c.set_law("emod", sigma=-1.0)
