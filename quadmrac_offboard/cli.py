@@ -19,7 +19,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     base = load_config(args.config)
     out = Path(args.out)
     t0 = time.perf_counter()
-    n_total = len(paper.RUNS) + 19 - 1  # runs + figures (Fig. 5 has no errors panel)
+    n_total = len(paper.RUNS) + (0 if args.no_figures else figures.N_FIGURES)
     with tqdm(
         total=n_total, desc="reproduce", unit="step", file=sys.stderr, disable=args.quiet
     ) as bar:
@@ -40,16 +40,13 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 def _calibrate(args: argparse.Namespace) -> int:
     from quadmrac_offboard.config import load_config
-    from quadmrac_offboard.experiments.calibrate import calibrate
+    from quadmrac_offboard.experiments.calibrate import SEEDS, TABLE1, calibrate, mean_norms
 
     base = load_config(args.config)
     scored = calibrate(base)
-    for score, cand, m in scored[: args.top]:
-        vals = "  ".join(
-            f"{ax} ‖e‖ {m.axes[ax].e_norm_discrete:.2f} "
-            f"‖Θ̃‖ {m.axes[ax].theta_err_norm_discrete:.2f}"
-            for ax in ("roll", "pitch", "yaw")
-        )
+    print(f"objective over the mean of seeds {list(SEEDS)}; Table 1: {TABLE1}")
+    for score, cand, ms in scored[: args.top]:
+        vals = "  ".join(f"{ax} ‖e‖ {e:.2f} ‖Θ̃‖ {th:.2f}" for ax, (e, th) in mean_norms(ms).items())
         print(f"{score:8.4f}  {cand}  {vals}")
     return 0
 

@@ -8,26 +8,12 @@ import pytest
 
 from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.experiments.paper import RUNS, run_config
+from quadmrac_offboard.experiments.paper import exciting as paper_exciting
 from quadmrac_offboard.experiments.simulate import simulate, simulate_batch
 
 
 def exciting(cfg: ExperimentConfig) -> ExperimentConfig:
-    """Fig. 1's run with commands that excite every regressor Φi (products of two rates):
-    sines of incommensurate periods on all three axes; Θ̂0 off the ideal on every axis.
-    The plant is the matched decentralized model (18)-(20), for which Θ is the true value."""
-    return run_config(cfg, RUNS[0]).replace(
-        command__roll__kind="sine",
-        command__roll__amplitude=0.3,
-        command__roll__period_s=3.0,
-        command__pitch__kind="sine",
-        command__pitch__amplitude=0.3,
-        command__pitch__period_s=4.1,
-        command__yaw__kind="sine",
-        command__yaw__amplitude=0.5,
-        command__yaw__period_s=5.3,
-        mrac__theta0=[0.05, -0.05, 0.03],
-        plant__model="decentralized",
-    )
+    return paper_exciting(run_config(cfg, RUNS[0]))
 
 
 def test_unperturbed_emod_converges_to_ideal_theta(paper_cfg: ExperimentConfig) -> None:
@@ -46,36 +32,46 @@ def test_unperturbed_emod_converges_to_ideal_theta(paper_cfg: ExperimentConfig) 
         assert r.metrics.axes[axis].e_sup < 0.02
 
 
-def _window_max(th: np.ndarray, n: int) -> list[float]:
-    k = len(th) // n
-    return [float(np.max(np.abs(th[i * k : (i + 1) * k]))) for i in range(n)]
+def _window_rms(r, axis: str, n: int = 4) -> list[float]:  # type: ignore[no-untyped-def]
+    err = r.col(f"theta_hat_{axis}") - r.metrics.axes[axis].theta_ideal
+    k = len(err) // n
+    return [float(np.sqrt(np.mean(err[i * k : (i + 1) * k] ** 2))) for i in range(n)]
 
 
-def test_plain_mrac_drifts_and_robust_laws_do_not(paper_cfg: ExperimentConfig) -> None:
-    """200 s perturbed runs (the Table 1 scenario)."""
-    base = paper_cfg.replace(run__duration_s=200.0, metrics__record_period_s=0.01)
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_plain_mrac_drifts_and_robust_laws_do_not(paper_cfg: ExperimentConfig, seed: int) -> None:
+    """200 s perturbed runs of the Table 1 scenario, RMS of Θ̃ per 50-s window.
+
+    Bounds: |Θ| = 0.05, so a Θ̃ RMS of 0.25 (5 |Θ|) is a parameter estimate that has
+    wandered far from anything physical; a last window more than 1.5x the largest earlier
+    one would be growth (noise moves window RMS by about ±40 % here, across seeds).
+    Over 200 s plain MRAC wanders (RMS 0.3-1.0) but does not grow monotonically; an
+    unbounded growth is not shown by this test, nor seen in these runs."""
+    base = paper_cfg.replace(run__duration_s=200.0, run__seed=seed)
     runs = {
         "mrac": simulate(base.replace(mrac__law="mrac", mrac__sigma=0.0)),
         "emod": simulate(base.replace(mrac__law="emod", mrac__sigma=0.01)),
         "sigma": simulate(base.replace(mrac__law="sigma", mrac__sigma=0.01)),
         "projection": simulate(base.replace(mrac__law="projection", mrac__theta_max=0.2)),
-        # a dead-zone above the noise floor (‖e‖ of the noise alone is about 0.06-0.1)
+        # a dead-zone above the noise floor (‖e‖ of the noise alone is about 0.08-0.1)
         "smooth_deadzone_e0_0.3": simulate(
             base.replace(mrac__law="smooth_deadzone", mrac__deadzone_e0=0.3)
         ),
     }
-    pitch = {k: _window_max(r.col("theta_hat_pitch"), 4) for k, r in runs.items()}
-    # Plain MRAC: |Θ̂| keeps growing window after window and ends 30x away from |Θ| = 0.05.
-    m = pitch["mrac"]
-    assert m[0] < m[1] < m[2] < m[3], m
-    assert m[3] > 1.0
+    w = {
+        law: {ax: _window_rms(r, ax) for ax in ("roll", "pitch", "yaw")} for law, r in runs.items()
+    }
+    # Plain MRAC drifts: on roll or pitch, the last 100 s sit far from Θ, far beyond e-mod.
+    late = {law: max(np.mean(w[law][ax][2:]) for ax in ("roll", "pitch")) for law in w}
+    assert late["mrac"] > 0.25, w["mrac"]
+    assert late["mrac"] > 3 * late["emod"], (w["mrac"], w["emod"])
     for law in ("emod", "sigma", "projection", "smooth_deadzone_e0_0.3"):
-        w = pitch[law]
-        for axis in ("roll", "pitch", "yaw"):
-            wa = _window_max(runs[law].col(f"theta_hat_{axis}"), 4)
-            # bounded: no growth in the last 50 s over the first 150 s
-            assert wa[3] <= max(wa[:3]) * 1.05 + 1e-9, (law, axis, wa)
-        assert w[3] < 1.0, (law, w)
+        for ax, win in w[law].items():
+            assert max(win) < 0.25, (law, ax, win)
+            # no growth; the 0.01 floor (20 % of |Θ|) keeps a relative test from firing on
+            # numbers near zero (the dead-zone's yaw Θ̃ creeps from 0.0006 to 0.0034 over
+            # 200 s, reported in docs/reproduction.md)
+            assert win[3] <= 1.5 * max(win[:3]) + 0.01, (law, ax, win)
     assert np.max(np.abs(runs["projection"].trace[:, 19:22])) <= 0.2 + 1e-12
 
 
@@ -121,3 +117,16 @@ def test_paper_runs_stay_finite(paper_cfg: ExperimentConfig) -> None:
         assert not m.diverged, run.name
         for a in m.axes.values():
             assert np.isfinite(a.e_norm_discrete) and np.isfinite(a.theta_err_norm_discrete)
+
+
+def test_paper_clean_run_converges_without_the_gyroscopic_term(
+    paper_cfg: ExperimentConfig,
+) -> None:
+    """The calibrated square waves (yaw included) excite Φ at every edge: without the
+    unmodelled gyroscopic term Θ̂ reaches Θ; with it Θ̂ settles elsewhere (it absorbs it)."""
+    clean = run_config(paper_cfg, RUNS[0])
+    with_gyro, no_gyro = simulate_batch([clean, clean.replace(plant__gyroscopic=False)])
+    for axis in ("roll", "pitch"):
+        ideal = no_gyro.axes[axis].theta_ideal
+        assert abs(no_gyro.axes[axis].theta_hat_final - ideal) < 0.003, axis
+        assert abs(with_gyro.axes[axis].theta_hat_final - ideal) > 0.03, axis

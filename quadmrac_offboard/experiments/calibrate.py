@@ -27,15 +27,28 @@ TABLE1 = {
 }
 
 
-def objective(m: RunMetrics) -> float:
-    """Σ over axes of (log(model/paper))² for ‖e‖ and ‖Θ̃‖ (discrete 2-norms)."""
-    if m.diverged:
+SEEDS = (1, 2, 3, 4)  # ‖Θ̃‖ depends on the noise realisation: fit the mean, not one draw
+
+
+def mean_norms(ms: list[RunMetrics]) -> dict[str, tuple[float, float]]:
+    """Per axis (mean ‖e‖, mean ‖Θ̃‖) over the seeds."""
+    return {
+        ax: (
+            sum(m.axes[ax].e_norm_discrete for m in ms) / len(ms),
+            sum(m.axes[ax].theta_err_norm_discrete for m in ms) / len(ms),
+        )
+        for ax in TABLE1
+    }
+
+
+def objective(ms: list[RunMetrics]) -> float:
+    """Σ over axes of (log(model/paper))² for the seed-mean ‖e‖ and ‖Θ̃‖."""
+    if any(m.diverged for m in ms):
         return math.inf
     s = 0.0
-    for axis, ref in TABLE1.items():
-        a = m.axes[axis]
-        s += math.log(a.e_norm_discrete / ref["e"]) ** 2
-        s += math.log(max(a.theta_err_norm_discrete, 1e-12) / ref["theta"]) ** 2
+    for axis, (e, th) in mean_norms(ms).items():
+        s += math.log(e / TABLE1[axis]["e"]) ** 2
+        s += math.log(max(th, 1e-12) / TABLE1[axis]["theta"]) ** 2
     return s
 
 
@@ -62,17 +75,17 @@ def apply(base: ExperimentConfig, c: Candidate) -> ExperimentConfig:
 
 
 DEFAULT_GRID = {
-    "angle_std_rad": (0.05, 0.055, 0.06),
-    "amplitude_rad": (0.1, 0.15, 0.2, 0.25),
-    "period_s": (10.0, 20.0, 40.0),
-    "yaw_amplitude_rad": (0.0, 0.05, 0.1),
+    "angle_std_rad": (0.05, 0.06, 0.07, 0.08),
+    "amplitude_rad": (0.05, 0.1, 0.15),
+    "period_s": (20.0, 40.0),
+    "yaw_amplitude_rad": (0.05, 0.1, 0.15),
 }
 
 
 def calibrate(
     base: ExperimentConfig, grid: dict[str, tuple[float, ...]] | None = None
-) -> list[tuple[float, Candidate, RunMetrics]]:
-    """All candidates, best first."""
+) -> list[tuple[float, Candidate, list[RunMetrics]]]:
+    """All candidates with their per-seed metrics, best (lowest objective) first."""
     g = grid or DEFAULT_GRID
     cands = [
         Candidate(*vals)
@@ -80,24 +93,23 @@ def calibrate(
             g["angle_std_rad"], g["amplitude_rad"], g["period_s"], g["yaw_amplitude_rad"]
         )
     ]
-    results = simulate_batch([apply(base, c) for c in cands])
-    scored = sorted(
-        ((objective(m), c, m) for c, m in zip(cands, results, strict=True)),
+    cfgs = [apply(base, c).replace(run__seed=s) for c in cands for s in SEEDS]
+    flat = simulate_batch(cfgs)
+    n = len(SEEDS)
+    per_cand = [flat[i * n : (i + 1) * n] for i in range(len(cands))]
+    return sorted(
+        ((objective(ms), c, ms) for c, ms in zip(cands, per_cand, strict=True)),
         key=lambda t: t[0],
     )
-    return scored
 
 
 def main() -> int:
     base = load_config(sys.argv[1] if len(sys.argv) > 1 else None)
     t0 = time.perf_counter()
     scored = calibrate(base)
-    print(f"{len(scored)} candidates in {time.perf_counter() - t0:.1f} s")
-    for score, c, m in scored[:10]:
-        row = {
-            ax: (round(m.axes[ax].e_norm_discrete, 2), round(m.axes[ax].theta_err_norm_discrete, 2))
-            for ax in TABLE1
-        }
+    print(f"{len(scored)} candidates x {len(SEEDS)} seeds in {time.perf_counter() - t0:.1f} s")
+    for score, c, ms in scored[:10]:
+        row = {ax: (round(e, 2), round(th, 2)) for ax, (e, th) in mean_norms(ms).items()}
         print(f"{score:8.4f} {c} {json.dumps(row)}")
     return 0
 

@@ -14,6 +14,12 @@ import matplotlib.pyplot as plt
 from quadmrac_offboard.control.layout import AXES
 from quadmrac_offboard.experiments.simulate import RunResult
 
+N_FIGURES = 20  # Figs. 1-19 and one supplement
+FIG1_NOTE = (
+    "full plant: Θ̂ also absorbs the gyroscopic term Jr ϖr (φ̇, θ̇), which the MRAC does not\n"
+    "model, so it settles off Θ; without it Θ̂ -> Θ (supp01_theta_hat_nogyro.png)"
+)
+
 _ANGLE = {"roll": ("phi", "φ"), "pitch": ("theta", "θ"), "yaw": ("psi", "ψ")}
 _TORQUE = {
     "roll": ("u_tx", "u1 = τx (N)"),
@@ -29,7 +35,7 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def theta_hat(r: RunResult, title: str, path: Path) -> Path:
+def theta_hat(r: RunResult, title: str, path: Path, note: str = "") -> Path:
     fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
     t = r.col("t")
     for ax, name in zip(axs, AXES, strict=True):
@@ -37,7 +43,17 @@ def theta_hat(r: RunResult, title: str, path: Path) -> Path:
         ax.axhline(r.metrics.axes[name].theta_ideal, color="k", ls="--", label="Θ (ideal)")
         ax.set_ylabel(f"Θ̂ {name}")
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="best", fontsize=8, framealpha=0.6)
+    if note:
+        axs[-1].text(
+            0.01,
+            0.04,
+            note,
+            transform=axs[-1].transAxes,
+            fontsize=7.5,
+            va="bottom",
+            bbox={"facecolor": "lightyellow", "alpha": 0.9},
+        )
     axs[-1].set_xlabel("time (s)")
     axs[0].set_title(title)
     return _save(fig, path)
@@ -45,7 +61,7 @@ def theta_hat(r: RunResult, title: str, path: Path) -> Path:
 
 def tracking(r: RunResult, axis: str, title: str, path: Path) -> Path:
     col, sym = _ANGLE[axis]
-    fig, ax = plt.subplots(figsize=(7, 3.2))
+    fig, ax = plt.subplots(figsize=(7, 3.6))
     t = r.col("t")
     ax.plot(t, r.col(f"r_{axis}"), color="0.6", lw=1, label="command r")
     ax.plot(t, r.col(f"xm_{axis}"), "--", color="k", lw=1.2, label=f"reference model {sym}m")
@@ -54,7 +70,8 @@ def tracking(r: RunResult, axis: str, title: str, path: Path) -> Path:
     ax.set_ylabel(f"{sym} (rad)")
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper right", fontsize=8)
+    # below the axes: inside, it hides the square wave's edges
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.28), ncol=3, fontsize=8)
     return _save(fig, path)
 
 
@@ -106,7 +123,12 @@ def paper_figures(
     for r, label, first in groups:
         note(f"fig{first:02d}")
         paths.append(
-            theta_hat(r, f"Fig. {first}: Θ̂, {label}", out / f"fig{first:02d}_theta_hat.png")
+            theta_hat(
+                r,
+                f"Fig. {first}: Θ̂, {label}",
+                out / f"fig{first:02d}_theta_hat.png",
+                FIG1_NOTE if r is clean else "",
+            )
         )
         for k, axis in enumerate(AXES):
             n = first + 1 + k
@@ -146,4 +168,14 @@ def paper_figures(
             out / "fig13_theta_hat.png",
         )
     )
+    if "emod_sigma0.1_clean_nogyro" in results:
+        note("supp01")
+        paths.append(
+            theta_hat(
+                results["emod_sigma0.1_clean_nogyro"],
+                "Supplement: Θ̂, Fig. 1's run without the gyroscopic term",
+                out / "supp01_theta_hat_nogyro.png",
+                "same commands as Fig. 1; plant (9)-(12) with Jr ϖr = 0",
+            )
+        )
     return paths

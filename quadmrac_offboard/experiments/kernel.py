@@ -122,9 +122,11 @@ def run_kernel(
     metrics[:] = 0.0
     n_rec = rec.shape[0]
     ctrl_dt = dt * ctrl_every
-    draw_sensor_noise(rng, sens_std, noise)
+    # The run starts from a known rest state: the reference models start there, not at a
+    # noisy first sample. The first control step then sees the noisy measurement.
     measure(x, noise, meas)
     reset_state(state, meas, theta0)
+    draw_sensor_noise(rng, sens_std, noise)
     for k in range(n_steps):
         t = k * dt
         if k % zeta_hold == 0:

@@ -47,7 +47,27 @@ RUNS: tuple[PaperRun, ...] = (
     PaperRun("mrac_perturbed", "mrac", 0.0, True, extra=True),
     PaperRun("projection_perturbed", "projection", 0.0, True, extra=True),
     PaperRun("deadzone_perturbed", "deadzone", 0.0, True, extra=True),
+    PaperRun("emod_sigma0.1_clean_nogyro", "emod", 0.1, False, ("supp01",), extra=True),
 )
+
+
+def exciting(cfg: ExperimentConfig) -> ExperimentConfig:
+    """Fig. 1's run with commands that excite every regressor Φi (products of two rates):
+    sines of incommensurate periods on all three axes, Θ̂(0) off the ideal on every axis,
+    on the matched decentralized plant (18)-(20), for which Θ is the true value."""
+    return cfg.replace(
+        command__roll__kind="sine",
+        command__roll__amplitude=0.3,
+        command__roll__period_s=3.0,
+        command__pitch__kind="sine",
+        command__pitch__amplitude=0.3,
+        command__pitch__period_s=4.1,
+        command__yaw__kind="sine",
+        command__yaw__amplitude=0.5,
+        command__yaw__period_s=5.3,
+        mrac__theta0=[0.05, -0.05, 0.03],
+        plant__model="decentralized",
+    )
 
 
 def run_config(base: ExperimentConfig, run: PaperRun) -> ExperimentConfig:
@@ -62,6 +82,9 @@ def run_config(base: ExperimentConfig, run: PaperRun) -> ExperimentConfig:
             sensor__z_std_m=0.0,
             sensor__vz_std_mps=0.0,
         )
+    if run.name.endswith("_nogyro"):
+        # Fig. 1's run without the gyroscopic term (which the MRAC does not model)
+        cfg = cfg.replace(plant__gyroscopic=False)
     return cfg
 
 
