@@ -51,6 +51,97 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sim(args: argparse.Namespace) -> int:
+    import asyncio
+    import json
+
+    from quadmrac_offboard.config import load_config
+    from quadmrac_offboard.mavlink.udp import parse_hostport
+    from sim_bridge.server import SimServer
+
+    cfg = load_config(args.config)
+    try:
+        bind = parse_hostport(args.bind, "--bind")
+        remote = None if args.remote == "none" else parse_hostport(args.remote, "--remote")
+        server = SimServer(
+            cfg,
+            bind=bind,
+            remote=remote,
+            clock=args.clock,
+            backend=args.backend,
+            tlog=args.tlog,
+            duration_s=args.duration,
+        )
+    except ValueError as exc:
+        raise QuadmracError(str(exc)) from None
+    print(
+        f"quadmrac sim: {args.backend} plant, {args.clock} clock, listening on {args.bind}, "
+        f"sending to {args.remote}; Ctrl-C to stop",
+        file=sys.stderr,
+    )
+
+    async def serve() -> dict[str, object]:
+        import signal
+
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, server.stop)
+        return await server.run()
+
+    try:
+        report = asyncio.run(serve())
+    except OSError as exc:
+        raise QuadmracError(f"--bind {args.bind}: {exc.strerror or exc}") from None
+    text = json.dumps(report, indent=2)
+    if args.report:
+        Path(args.report).write_text(text + "\n")
+    if not args.quiet:
+        print(text)
+    return 0
+
+
+def _fly(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from quadmrac_offboard.config import load_config
+    from quadmrac_offboard.offboard.app import FlyApp, write_summary
+
+    overrides: dict[str, object] = {}
+    if args.output:
+        overrides["offboard"] = {"output": args.output}
+    cfg = load_config(args.config, overrides or None)
+    try:
+        app = FlyApp(
+            cfg,
+            connect=args.connect,
+            tlog=args.tlog,
+            duration_s=args.duration,
+            progress=not args.quiet,
+        )
+    except ValueError as exc:
+        raise QuadmracError(str(exc)) from None
+    if args.transport != "pymavlink":
+        raise QuadmracError("--transport mavsdk is not built yet; use pymavlink")
+    try:
+        doc = asyncio.run(app.run())
+    except OSError as exc:
+        raise QuadmracError(f"--connect {args.connect}: {exc.strerror or exc}") from None
+    if args.summary:
+        write_summary(doc, args.summary)
+    if args.trace:
+        app.write_trace(args.trace)
+    if doc["error"]:
+        print(f"quadmrac fly: {doc['error']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.offboard.demo import run_demo
+
+    return run_demo(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="quadmrac", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -64,6 +155,42 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--config", default=None, help="experiment TOML (default: configs/paper.toml)")
     c.add_argument("--top", type=int, default=10, help="how many candidates to print")
     c.set_defaults(func=_calibrate)
+    s = sub.add_parser("sim", help="the MAVLink vehicle (a PX4 SITL stand-in) over UDP")
+    s.add_argument("--bind", default="0.0.0.0:14580", help="local HOST:PORT to listen on")
+    s.add_argument(
+        "--remote", default="127.0.0.1:14540", help="HOST:PORT to send to first ('none': wait)"
+    )
+    s.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
+    s.add_argument("--backend", default="paper", choices=("paper", "jsbsim"))
+    s.add_argument("--config", default=None, help="experiment TOML (default: configs/paper.toml)")
+    s.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
+    s.add_argument("--duration", type=float, default=None, help="stop after S simulated seconds")
+    s.add_argument("--report", default=None, help="write the end-of-run report (JSON) here")
+    s.add_argument("--quiet", action="store_true", help="do not print the report")
+    s.set_defaults(func=_sim)
+    f = sub.add_parser("fly", help="the MRAC offboard controller over MAVLink")
+    f.add_argument(
+        "--connect", default="udpin:0.0.0.0:14540", help="udpin:HOST:PORT or udpout:HOST:PORT"
+    )
+    f.add_argument("--output", default=None, choices=("actuator", "rates", "attitude"))
+    f.add_argument("--transport", default="pymavlink", choices=("pymavlink", "mavsdk"))
+    f.add_argument("--config", default=None, help="experiment TOML (default: configs/paper.toml)")
+    f.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
+    f.add_argument(
+        "--duration", type=float, default=None, help="flight seconds (default: run.duration_s)"
+    )
+    f.add_argument("--summary", default=None, help="write summary.json here")
+    f.add_argument("--trace", default=None, help="write the per-sample trace (CSV) here")
+    f.add_argument("--quiet", action="store_true", help="no progress bar")
+    f.set_defaults(func=_fly)
+    d = sub.add_parser("demo", help="simulator + controller on loopback: the paper's scenario")
+    d.add_argument("--out", default="demo_out", help="output directory")
+    d.add_argument("--config", default=None, help="experiment TOML (default: configs/demo.toml)")
+    d.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
+    d.add_argument("--duration", type=float, default=None, help="flight seconds")
+    d.add_argument("--no-compare", action="store_true", help="skip the batch-run comparison")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=_demo)
     return p
 
 

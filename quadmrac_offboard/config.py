@@ -173,6 +173,94 @@ class MetricsConfig:
 
 
 @dataclass(frozen=True)
+class VehicleConfig:
+    """The MAVLink vehicle of ``quadmrac sim`` (PX4 parameter names in brackets)."""
+
+    sysid: int = param(1, doc="MAVLink system id of the vehicle", ge=1, le=255)
+    compid: int = param(1, doc="component id of the autopilot", ge=1, le=255)
+    torque_max: tuple[float, ...] = param(
+        (50.0, 50.0, 5.0),
+        unit="N, N, N·m",
+        doc="full scale of actuator controls 0-2 (τx, τy, τz of (8))",
+        gt=0,
+        length=3,
+    )
+    thrust_max_n: float = param(40.0, unit="N", doc="full scale of normalised thrust", gt=0)
+    offboard_loss_s: float = param(1.0, unit="s", doc="[COM_OF_LOSS_T] setpoint timeout", gt=0)
+    offboard_loss_action: int = param(
+        0,
+        doc="[COM_OBL_RC_ACT] 0 Position, 1 Altitude, 3 Return, 4 Land, 5 Hold, 7 Disarm",
+        choices=(0, 1, 2, 3, 4, 5, 6, 7),
+    )
+    disarm_land_s: float = param(2.0, unit="s", doc="[COM_DISARM_LAND] auto-disarm after landing")
+    disarm_preflight_s: float = param(
+        10.0, unit="s", doc="[COM_DISARM_PRFLT] disarm if no take-off (<0: never)"
+    )
+    land_speed_mps: float = param(0.7, unit="m/s", doc="[MPC_LAND_SPEED]", gt=0)
+    attitude_p: tuple[float, ...] = param(
+        (6.5, 6.5, 2.8), unit="1/s", doc="[MC_ROLL_P, MC_PITCH_P, MC_YAW_P]", ge=0, length=3
+    )
+    rate_p: tuple[float, ...] = param(
+        (20.0, 20.0, 10.0),
+        unit="1/s",
+        doc="rate loop: angular acceleration per rate error (1/τ of the closed rate loop)",
+        ge=0,
+        length=3,
+    )
+    rate_i: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0), unit="1/s²", doc="rate loop integral gains", ge=0, length=3
+    )
+    rate_max: tuple[float, ...] = param(
+        (3.84, 3.84, 3.49),
+        unit="rad/s",
+        doc="[MC_ROLLRATE_MAX...] rate set-point limits",
+        gt=0,
+        length=3,
+    )
+    inner_period_s: float = param(
+        0.001, unit="s", doc="period of the simulated PX4 attitude/rate loops", gt=0
+    )
+    battery_cells: int = param(4, doc="series cells", ge=1, le=14)
+    battery_capacity_mah: float = param(5000.0, unit="mAh", doc="capacity", gt=0)
+    home_lat_deg: float = param(47.397742, unit="deg", doc="home latitude", ge=-90, le=90)
+    home_lon_deg: float = param(8.545594, unit="deg", doc="home longitude", ge=-180, le=180)
+    home_alt_m: float = param(488.0, unit="m", doc="home altitude AMSL")
+    lockstep_idle_s: float = param(
+        0.5, unit="s", doc="lockstep: advance anyway after this long with no setpoint", gt=0
+    )
+    rate_attitude_hz: float = param(250.0, unit="Hz", doc="ATTITUDE rate", ge=0, le=1000)
+    rate_attitude_quaternion_hz: float = param(50.0, unit="Hz", doc="ATTITUDE_QUATERNION", ge=0)
+    rate_local_position_hz: float = param(250.0, unit="Hz", doc="LOCAL_POSITION_NED", ge=0)
+    rate_global_position_hz: float = param(10.0, unit="Hz", doc="GLOBAL_POSITION_INT", ge=0)
+    rate_altitude_hz: float = param(10.0, unit="Hz", doc="ALTITUDE", ge=0)
+    rate_highres_imu_hz: float = param(50.0, unit="Hz", doc="HIGHRES_IMU", ge=0)
+
+
+@dataclass(frozen=True)
+class OffboardConfig:
+    """The online controller of ``quadmrac fly``."""
+
+    sysid: int = param(1, doc="our MAVLink system id (PX4 companion convention)", ge=1, le=255)
+    compid: int = param(191, doc="our component id (MAV_COMP_ID_ONBOARD_COMPUTER)", ge=1, le=255)
+    target_sysid: int = param(0, doc="vehicle to fly (0: the first autopilot heard)", ge=0, le=255)
+    output: Literal["actuator", "rates", "attitude"] = param("actuator", doc="setpoint kind")
+    rate_loop_tau_s: float = param(
+        0.05, unit="s", doc="rates output: time constant τ of the autopilot's rate loop", gt=0
+    )
+    telemetry_timeout_s: float = param(0.2, unit="s", doc="watchdog timeout", gt=0)
+    loss_policy: Literal["hold_last", "level_hover", "stop"] = param(
+        "hold_last", doc="what to send while telemetry is lost"
+    )
+    dt_min_s: float = param(0.0005, unit="s", doc="smallest accepted sample interval", gt=0)
+    dt_max_s: float = param(0.05, unit="s", doc="largest interval integrated in one step", gt=0)
+    prestream_s: float = param(1.2, unit="s", doc="setpoints streamed before OFFBOARD", ge=0)
+    command_timeout_s: float = param(1.0, unit="s", doc="wait for a COMMAND_ACK", gt=0)
+    command_retries: int = param(3, doc="tries per command", ge=1)
+    land_at_end: bool = param(True, doc="switch to LAND when the flight ends (else hand back)")
+    diagnostics_hz: float = param(10.0, unit="Hz", doc="NAMED_VALUE_FLOAT/DEBUG rate", ge=0)
+
+
+@dataclass(frozen=True)
 class ExperimentConfig:
     """Everything a batch run needs."""
 
@@ -186,6 +274,8 @@ class ExperimentConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     initial: InitialConfig = field(default_factory=InitialConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
+    offboard: OffboardConfig = field(default_factory=OffboardConfig)
 
     def replace(self, **sections: Any) -> ExperimentConfig:
         """A copy with sections (or dotted fields: ``mrac__sigma=0.01``) replaced."""
@@ -216,12 +306,30 @@ def default_paper_config_path() -> Path:
     return repo if repo.exists() else PACKAGE_DATA / "paper.toml"
 
 
+def _read_with_extends(p: Path, depth: int) -> dict[str, Any]:
+    """A TOML table; ``extends = "other.toml"`` (relative to the file) is read first and
+    this file's keys override it."""
+    table = read_toml(p)
+    base = table.pop("extends", None)
+    if base is None:
+        return table
+    if not isinstance(base, str):
+        raise ConfigError(str(p), "extends", "must be a file name (string)")
+    if depth > 8:
+        raise ConfigError(str(p), "extends", "chain deeper than 8 files (a cycle?)")
+    parent = (p.parent / base).resolve()
+    if not parent.exists() and p.resolve() != default_paper_config_path():
+        alt = PACKAGE_DATA / base
+        parent = alt if alt.exists() else parent
+    return merge(_read_with_extends(parent, depth + 1), table)
+
+
 def load_config(
     path: str | Path | None = None, overrides: dict[str, Any] | None = None
 ) -> ExperimentConfig:
     """Read an ExperimentConfig from TOML (default: the paper's calibrated setup)."""
     p = Path(path) if path is not None else default_paper_config_path()
-    table = read_toml(p)
+    table = _read_with_extends(p, depth=0)
     table.pop("experiments", None)  # the paper's run list, read by experiments.paper
     if overrides:
         table = merge(table, overrides)

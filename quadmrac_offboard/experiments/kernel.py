@@ -27,8 +27,9 @@ from quadmrac_offboard.control.layout import (
     S_THETA,
 )
 from quadmrac_offboard.control.step import control_step_into, reset_state
-from sim_bridge.disturbances import draw_sensor_noise, draw_zeta, measure
+from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import N_X, X_Z, rk4_step
+from sim_bridge.stepping import draws_at
 
 # Command shape codes.
 CMD_CONSTANT, CMD_SQUARE, CMD_SINE, CMD_STEP = range(4)
@@ -126,13 +127,9 @@ def run_kernel(
     # noisy first sample. The first control step then sees the noisy measurement.
     measure(x, noise, meas)
     reset_state(state, meas, theta0)
-    draw_sensor_noise(rng, sens_std, noise)
     for k in range(n_steps):
         t = k * dt
-        if k % zeta_hold == 0:
-            draw_zeta(rng, zeta_std, zeta_max, zeta)
-        if k % sens_hold == 0 and k > 0:
-            draw_sensor_noise(rng, sens_std, noise)
+        draws_at(k, rng, zeta_std, zeta_max, zeta_hold, sens_std, sens_hold, zeta, noise)
         if k % ctrl_every == 0:
             measure(x, noise, meas)
             command_at(cp, t, r4)

@@ -43,7 +43,8 @@ from quadmrac_offboard.experiments.kernel import (
     run_many,
 )
 from sim_bridge import rng as rng_mod
-from sim_bridge.dynamics import N_X, X_W, hover_rotor_speed, plant_vector
+from sim_bridge.dynamics import N_X, X_W, hover_rotor_speed
+from sim_bridge.plant_backend import plant_from_config
 
 
 @dataclass(frozen=True)
@@ -85,26 +86,15 @@ def _command_row(c: AxisCommand) -> np.ndarray:
     return row
 
 
+def command_matrix(cfg: ExperimentConfig) -> np.ndarray:
+    """The (4, N_K) command parameters (roll, pitch, yaw, altitude) of ``command_at``."""
+    c = cfg.command
+    return np.stack([_command_row(a) for a in (c.roll, c.pitch, c.yaw, c.altitude)])
+
+
 def plant_of(cfg: ExperimentConfig) -> np.ndarray:
     """The plant parameter vector of a config."""
-    p = cfg.plant
-    return plant_vector(
-        mass_kg=p.mass_kg,
-        arm_m=p.arm_m,
-        jx_kgm2=p.jx_kgm2,
-        jy_kgm2=p.jy_kgm2,
-        jz_kgm2=p.jz_kgm2,
-        g_mps2=p.g_mps2,
-        thrust_coeff=p.thrust_coeff,
-        drag_coeff=p.drag_coeff,
-        rotor_inertia_kgm2=p.rotor_inertia_kgm2,
-        rotor_min_rad_s=p.rotor_min_rad_s,
-        rotor_max_rad_s=p.rotor_max_rad_s,
-        motor_tau_s=p.motor_tau_s,
-        model=p.model,
-        gyroscopic=p.gyroscopic,
-        ground=p.ground,
-    )
+    return plant_from_config(cfg.plant)
 
 
 def prepare(cfg: ExperimentConfig) -> RunInputs:
@@ -112,12 +102,7 @@ def prepare(cfg: ExperimentConfig) -> RunInputs:
     dt = cfg.run.dt_s
     pl = plant_of(cfg)
     ctrl = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
-    cp = np.stack(
-        [
-            _command_row(c)
-            for c in (cfg.command.roll, cfg.command.pitch, cfg.command.yaw, cfg.command.altitude)
-        ]
-    )
+    cp = command_matrix(cfg)
     pz = cfg.perturbation
     zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
     s = cfg.sensor

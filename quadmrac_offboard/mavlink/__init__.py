@@ -1,0 +1,1 @@
+"""MAVLink without I/O (framing, decoding, signing, tlog) and a thin asyncio UDP adapter."""

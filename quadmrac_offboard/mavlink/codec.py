@@ -1,0 +1,304 @@
+"""Bytes in -> decoded frames, messages -> bytes; no sockets, no clocks.
+
+The framer is ours (a datagram or a tlog record is sliced into frames by their length
+fields, so junk between frames costs one scan, not a per-byte state machine); decoding and
+packing are pymavlink's generated ``common`` dialect. Every dropped byte run or frame is
+counted under a reason in :attr:`MavCodec.rejects`, never raised.
+
+Signing is verified here, hash first and timestamp second: pymavlink 2.4.50's
+``check_signature`` records the timestamp before checking the hash, so one forged frame
+with a huge timestamp locks the real sender out (docs/mavlink.md).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import struct
+import time
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+STX_V1 = 0xFE
+STX_V2 = 0xFD
+IFLAG_SIGNED = 0x01
+SIGNATURE_LEN = 13
+HEADER_V1 = 6
+HEADER_V2 = 10
+# 10 µs units since 2015-01-01T00:00:00Z, as the signing spec defines the timestamp.
+SIGNING_EPOCH_S = 1420070400.0
+
+_CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in mavlink.mavlink_map.items()}
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame: the message, who sent it and the raw bytes (for tlogs)."""
+
+    msg: Any
+    raw: bytes
+    sysid: int
+    compid: int
+    msgid: int
+    version: int
+    signed: bool
+
+
+try:  # pymavlink's own accelerated CRC (a dependency of pymavlink 2.4.50)
+    from fastcrc import crc16 as _fastcrc16
+
+    _mcrf4xx: Any = _fastcrc16.mcrf4xx
+except ImportError:  # pragma: no cover - pure-Python fallback
+    _mcrf4xx = None
+
+
+def x25(data: bytes | bytearray, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 checksum)."""
+    if _mcrf4xx is not None:
+        return int(_mcrf4xx(bytes(data), crc))
+    for b in data:
+        tmp = b ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+def frame_crc(frame: bytes | bytearray, header_len: int, payload_len: int, msgid: int) -> int:
+    """The checksum a frame should carry (CRC_EXTRA included); -1 if the id is unknown."""
+    extra = _CRC_EXTRA.get(msgid)
+    if extra is None:
+        return -1
+    crc = x25(frame[1 : header_len + payload_len])
+    return x25(bytes((extra,)), crc)
+
+
+def split_frames(data: bytes | bytearray, rejects: Counter[str]) -> list[tuple[int, int]]:
+    """(start, end) of every length-consistent frame in ``data``; the bytes between frames
+    and an incomplete frame at the end are counted in ``rejects``."""
+    out: list[tuple[int, int]] = []
+    i = 0
+    n = len(data)
+    while i < n:
+        b = data[i]
+        if b == STX_V2:
+            if i + HEADER_V2 > n:
+                rejects["truncated frame"] += 1
+                break
+            mlen = data[i + 1]
+            sig = SIGNATURE_LEN if data[i + 2] & IFLAG_SIGNED else 0
+            end = i + HEADER_V2 + mlen + 2 + sig
+        elif b == STX_V1:
+            if i + HEADER_V1 > n:
+                rejects["truncated frame"] += 1
+                break
+            end = i + HEADER_V1 + data[i + 1] + 2
+        else:
+            j = i + 1
+            while j < n and data[j] != STX_V2 and data[j] != STX_V1:
+                j += 1
+            rejects["junk bytes"] += 1
+            i = j
+            continue
+        if end > n:
+            rejects["truncated frame"] += 1
+            break
+        out.append((i, end))
+        i = end
+    return out
+
+
+class Signing:
+    """A MAVLink 2 signing key with per-stream timestamps (link id, sysid, compid)."""
+
+    def __init__(self, key: bytes, link_id: int = 0) -> None:
+        if len(key) != 32:
+            raise ValueError(f"signing key must be 32 bytes, got {len(key)}")
+        self.key = key
+        self.link_id = link_id
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.timestamp = 0
+
+    @staticmethod
+    def now() -> int:
+        return int((time.time() - SIGNING_EPOCH_S) * 100_000)
+
+    def verify(self, frame: bytes | bytearray, sysid: int, compid: int) -> str | None:
+        """None if the signature is good and fresh, else the reason it is not."""
+        h = hashlib.sha256()
+        h.update(self.key)
+        h.update(frame[:-6])
+        if h.digest()[:6] != bytes(frame[-6:]):
+            return "bad signature"
+        link = frame[-13]
+        lo, hi = struct.unpack("<IH", frame[-12:-6])
+        ts = lo + (hi << 32)
+        key = (link, sysid, compid)
+        last = self.streams.get(key)
+        if last is not None and ts <= last:
+            return "replayed signature timestamp"
+        if last is None and ts + 6_000_000 < max(self.timestamp, self.now()):
+            return "stale signature timestamp"
+        self.streams[key] = ts
+        self.timestamp = max(self.timestamp, ts)
+        return None
+
+
+class MavCodec:
+    """One end of a MAVLink link: decode what arrives, pack what goes out."""
+
+    def __init__(
+        self,
+        sysid: int,
+        compid: int,
+        *,
+        signing: Signing | None = None,
+        require_signed: bool = False,
+    ) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.signing = signing
+        self.require_signed = require_signed
+        if signing is not None:
+            self._tx.signing.secret_key = signing.key
+            self._tx.signing.link_id = signing.link_id
+            self._tx.signing.sign_outgoing = True
+            self._tx.signing.timestamp = Signing.now()
+        self.rejects: Counter[str] = Counter()
+        self.last_unknown_id = -1
+        self.rx_frames = 0
+        self.tx_frames = 0
+        self.tx_bytes = 0
+
+    @property
+    def mav(self) -> Any:
+        """The pymavlink object whose ``*_encode`` methods build messages."""
+        return self._tx
+
+    def feed(self, data: bytes | bytearray) -> list[Frame]:
+        """Decode every good frame in a datagram (or tlog record); count the rest."""
+        out: list[Frame] = []
+        for start, end in split_frames(data, self.rejects):
+            f = self.decode_frame(data[start:end])
+            if f is not None:
+                out.append(f)
+        return out
+
+    def decode_frame(self, raw: bytes | bytearray) -> Frame | None:
+        """One frame (already sliced by its length) -> Frame, or None with a counted reason."""
+        buf = bytearray(raw)
+        v2 = buf[0] == STX_V2
+        hl = HEADER_V2 if v2 else HEADER_V1
+        mlen = buf[1]
+        signed = v2 and bool(buf[2] & IFLAG_SIGNED)
+        if v2:
+            if buf[2] & ~IFLAG_SIGNED:
+                self.rejects["unknown incompat flag"] += 1
+                return None
+            sysid, compid = buf[5], buf[6]
+            msgid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
+        else:
+            sysid, compid, msgid = buf[3], buf[4], buf[5]
+        crc = frame_crc(buf, hl, mlen, msgid)
+        if crc < 0:
+            self.rejects["unknown message id"] += 1
+            self.last_unknown_id = msgid
+            return None
+        got = buf[hl + mlen] | (buf[hl + mlen + 1] << 8)
+        if got != crc:
+            self.rejects["bad CRC"] += 1
+            return None
+        if self.signing is not None:
+            if signed:
+                why = self.signing.verify(buf, sysid, compid)
+                if why is not None:
+                    self.rejects[why] += 1
+                    return None
+            elif self.require_signed:
+                self.rejects["unsigned frame"] += 1
+                return None
+        try:
+            msg = _unpack(buf, msgid, hl, mlen, signed, crc)
+        except Exception as exc:  # a payload pymavlink cannot turn into its message class
+            self.rejects[f"undecodable: {type(exc).__name__}"] += 1
+            return None
+        self.rx_frames += 1
+        return Frame(msg, bytes(raw), sysid, compid, msgid, 2 if v2 else 1, signed)
+
+    def pack(self, msg: Any) -> bytes:
+        """Serialise with our sysid/compid and the next sequence number."""
+        buf = bytes(msg.pack(self._tx))
+        self._tx.seq = (self._tx.seq + 1) % 256
+        self.tx_frames += 1
+        self.tx_bytes += len(buf)
+        return buf
+
+
+def _unpack(buf: bytearray, msgid: int, hl: int, mlen: int, signed: bool, crc: int) -> Any:
+    """pymavlink's ``MAVLink.decode`` minus its second CRC pass and its signature check
+    (both done above), so each frame is checksummed once."""
+    cls = mavlink.mavlink_map[msgid]
+    size = cls.unpacker.size
+    mbuf = bytes(buf[hl : hl + mlen])
+    if len(mbuf) < size:
+        mbuf = mbuf.ljust(size, b"\0")  # MAVLink 2 truncates trailing zeros
+    t = cls.unpacker.unpack(mbuf[:size])
+    order, lengths = cls.orders, cls.lengths
+    if sum(lengths) == len(lengths):
+        fields: list[Any] = [t[order[i]] for i in range(len(t))]
+    else:
+        fields = []
+        offsets = _offsets(cls)
+        for o in order:
+            n = lengths[o]
+            v = t[offsets[o]]
+            fields.append(
+                v if n == 1 or isinstance(v, bytes) else list(t[offsets[o] : offsets[o] + n])
+            )
+    for i, v in enumerate(fields):
+        if isinstance(v, bytes):
+            fields[i] = v.rstrip(b"\0")
+    m = cls(*fields)
+    m._signed = signed
+    if signed:
+        m._link_id = buf[-13]
+    m._msgbuf = buf
+    m._payload = buf[6 : hl + mlen]
+    m._crc = crc
+    if hl == HEADER_V2:
+        m._header = mavlink.MAVLink_header(msgid, buf[2], buf[3], mlen, buf[4], buf[5], buf[6])
+    else:
+        m._header = mavlink.MAVLink_header(msgid, 0, 0, mlen, buf[2], buf[3], buf[4])
+    return m
+
+
+_OFFSETS: dict[int, list[int]] = {}
+
+
+def _offsets(cls: Any) -> list[int]:
+    off = _OFFSETS.get(cls.id)
+    if off is None:
+        off, acc = [], 0
+        for n in cls.lengths:
+            off.append(acc)
+            acc += n
+        _OFFSETS[cls.id] = off
+    return off
+
+
+def payload(frame: Frame) -> bytes:
+    """The frame's payload with MAVLink 2's trailing-zero truncation undone (for fields
+    pymavlink's dialect lacks, such as SET_ATTITUDE_TARGET.thrust_body)."""
+    raw = frame.raw
+    hl = HEADER_V2 if frame.version == 2 else HEADER_V1
+    return raw[hl : hl + raw[1]]
+
+
+def thrust_body(frame: Frame) -> tuple[float, float, float]:
+    """SET_ATTITUDE_TARGET.thrust_body[3] (extension at payload offset 39)."""
+    p = payload(frame).ljust(51, b"\0")
+    x, y, z = struct.unpack_from("<3f", p, 39)
+    return (x, y, z)

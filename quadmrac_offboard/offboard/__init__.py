@@ -1,0 +1,1 @@
+"""The online controller: session logic (no I/O), setpoint encoding and the asyncio app."""

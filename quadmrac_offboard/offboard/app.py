@@ -1,0 +1,178 @@
+"""``quadmrac fly``: the session over a real UDP socket (pymavlink's dialect for the bytes).
+
+Event-driven: every datagram is decoded and handed to the session at once, and what it
+returns is sent before the next datagram is read; a 10 ms wall-clock tick runs the
+telemetry watchdog and the heartbeat fallback.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.mavlink.tlog import TlogWriter
+from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint, parse_hostport
+from quadmrac_offboard.offboard.session import TRACE_COLUMNS, FlightSession, Phase
+
+
+def parse_url(url: str) -> tuple[str, Addr]:
+    """'udpin:HOST:PORT' (listen there) or 'udpout:HOST:PORT' (send there first)."""
+    kind, sep, rest = url.partition(":")
+    if not sep or kind not in ("udpin", "udpout", "udp"):
+        raise ValueError(f"--connect: expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+    return ("udpin" if kind == "udp" else kind), parse_hostport(rest, "--connect")
+
+
+class FlyApp:
+    def __init__(
+        self,
+        cfg: ExperimentConfig,
+        connect: str = "udpin:0.0.0.0:14540",
+        tlog: str | Path | None = None,
+        duration_s: float | None = None,
+        progress: bool = True,
+        wall_timeout_s: float = 600.0,
+    ) -> None:
+        self.cfg = cfg
+        self.mode, self.addr = parse_url(connect)
+        self.session = FlightSession(cfg, duration_s)
+        self.codec = MavCodec(cfg.offboard.sysid, cfg.offboard.compid)
+        self.tlog = TlogWriter(tlog) if tlog else None
+        self.tlog_path = str(tlog) if tlog else None
+        self.endpoint = UdpEndpoint()
+        self.vehicle: Addr | None = self.addr if self.mode == "udpout" else None
+        self.latencies: list[float] = []
+        self.rx = 0
+        self.tx = 0
+        self.progress = progress
+        self.wall_timeout_s = wall_timeout_s
+        self._done = asyncio.Event()
+        self._bar: Any = None
+        self._bar_t = 0.0
+
+    def _send(self, msgs: list[Any]) -> None:
+        if not msgs or self.vehicle is None:
+            return
+        for m in msgs:
+            raw = self.codec.pack(m)
+            if self.tlog is not None:
+                self.tlog.write(raw)
+            self.endpoint.send(raw, self.vehicle)
+            self.tx += 1
+
+    def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        t_in = time.perf_counter()
+        if self.tlog is not None:
+            self.tlog.write(data)
+        s = self.session
+        for f in self.codec.feed(data):
+            self.rx += 1
+            if self.vehicle is None or (s.target is None and f.msg.get_type() == "HEARTBEAT"):
+                self.vehicle = addr
+            out = s.on_frame(f, time.monotonic())
+            if (
+                out
+                and s.target is not None
+                and addr != self.vehicle
+                and (f.sysid, f.compid) == s.target
+            ):
+                self.vehicle = addr  # the vehicle moved (PX4 restarts on a new port)
+            self._send(out)
+            if out and f.msgid == 30 and s.phase == Phase.FLY:
+                self.latencies.append(time.perf_counter() - t_in)
+        if s.phase in (Phase.DONE, Phase.FAILED):
+            self._done.set()
+        self._tick_bar()
+
+    def _tick_bar(self) -> None:
+        if self._bar is None:
+            return
+        t = self.session.flight_time()
+        n = min(round(t, 1), self._bar.total)
+        if n - self._bar_t >= 0.5 or (
+            self.session.phase in (Phase.DONE, Phase.FAILED) and n != self._bar.n
+        ):
+            self._bar.n = n
+            self._bar.set_postfix_str(self.session.phase.value)
+            self._bar.refresh()
+            self._bar_t = n
+
+    async def _ticker(self) -> None:
+        t_start = time.monotonic()
+        while not self._done.is_set():
+            await asyncio.sleep(0.01)
+            now = time.monotonic()
+            self._send(self.session.on_tick(now))
+            if now - t_start > self.wall_timeout_s:
+                self.session._fail(f"wall-clock timeout of {self.wall_timeout_s:g} s")
+                self._done.set()
+
+    async def run(self) -> dict[str, Any]:
+        bind = self.addr if self.mode == "udpin" else ("0.0.0.0", 0)
+        if self.progress:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=self.session.duration_s,
+                unit="s",
+                desc="fly",
+                file=sys.stderr,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s {postfix}",
+            )
+        await self.endpoint.open(bind, self._on_datagram)
+        if self.mode == "udpout":
+            self._send([self.session._heartbeat()])  # a udpout partner waits to hear us
+        task = asyncio.create_task(self._ticker())
+        try:
+            await self._done.wait()
+        finally:
+            task.cancel()
+            self.endpoint.close()
+            if self.tlog is not None:
+                self.tlog.close()
+            if self._bar is not None:
+                self._tick_bar()
+                self._bar.close()
+        return self.summary()
+
+    def summary(self) -> dict[str, Any]:
+        s = self.session
+        doc = s.summary()
+        lat = np.array(self.latencies) * 1e6 if self.latencies else np.zeros(1)
+        doc["clock"] = "vehicle"
+        doc["link"] = {
+            "rx": self.rx,
+            "tx": self.tx,
+            "lost_s": s.lost_s,
+            "losses": s.losses,
+            "rejected": dict(self.codec.rejects),
+        }
+        doc["latency_us"] = {
+            "p50": float(np.percentile(lat, 50)),
+            "p99": float(np.percentile(lat, 99)),
+        }
+        doc["failsafes"] = [
+            e for e in s.events if e["kind"] in ("left_offboard", "link_lost", "vehicle")
+        ]
+        doc["tlogs"] = [self.tlog_path] if self.tlog_path else []
+        return doc
+
+    def write_trace(self, path: str | Path) -> None:
+        with Path(path).open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(TRACE_COLUMNS)
+            for row in self.session.trace:
+                w.writerow([f"{v:.9g}" for v in row])
+
+
+def write_summary(doc: dict[str, Any], path: str | Path) -> None:
+    Path(path).write_text(json.dumps(doc, indent=2) + "\n")

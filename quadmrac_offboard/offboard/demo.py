@@ -1,0 +1,176 @@
+"""``quadmrac demo``: ``quadmrac sim`` and ``quadmrac fly`` as two processes on loopback,
+the paper's scenario flown over MAVLink, compared with the batch simulation of the same
+configuration and seed."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from quadmrac_offboard.config import PACKAGE_DATA, load_config
+from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.errors import QuadmracError
+
+METRICS = ("e_rms", "e_sup", "e_norm_discrete")
+
+
+def default_demo_config() -> Path:
+    repo = Path(__file__).resolve().parents[2] / "configs" / "demo.toml"
+    return repo if repo.exists() else PACKAGE_DATA / "demo.toml"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "quadmrac_offboard.cli", *args]
+
+
+def compare_with_batch(
+    cfg_path: Path, summary: dict[str, Any], duration: float | None
+) -> dict[str, Any]:
+    """The batch simulation of the same config and seed, and the relative differences."""
+    from quadmrac_offboard.experiments.simulate import simulate
+
+    cfg = load_config(cfg_path)
+    if duration is not None:
+        cfg = cfg.replace(run__duration_s=duration)
+    res = simulate(cfg, record=False).metrics
+    out: dict[str, Any] = {"batch": {}, "rel_diff": {}}
+    for ax in AXES:
+        b = res.axes[ax]
+        out["batch"][ax] = {m: getattr(b, m) for m in METRICS}
+        out["batch"][ax]["theta_hat_final"] = b.theta_hat_final
+        out["rel_diff"][ax] = {
+            m: abs(summary["axes"][ax][m] - getattr(b, m)) / max(abs(getattr(b, m)), 1e-12)
+            for m in METRICS
+        }
+    out["batch"]["altitude_e_rms"] = res.altitude_e_rms
+    out["max_rel_diff"] = max(v for ax in AXES for v in out["rel_diff"][ax].values())
+    return out
+
+
+def print_table(summary: dict[str, Any]) -> None:
+    cmp_ = summary.get("agreement")
+    head = (
+        f"{'axis':6} {'e_rms':>9} {'e_sup':>8} {'‖e‖':>8} {'Θ̂ final':>9} {'Θ ideal':>8} {'c1':>8}"
+    )
+    if cmp_:
+        head += f" {'batch e_rms':>11} {'Δ max':>8}"
+    print(head)
+    for ax in AXES:
+        a = summary["axes"][ax]
+        line = (
+            f"{ax:6} {a['e_rms']:9.5f} {a['e_sup']:8.4f} {a['e_norm_discrete']:8.3f} "
+            f"{a['theta_hat_final']:9.4f} {a['theta_ideal']:8.4f} {a['c1']:8.4f}"
+        )
+        if cmp_:
+            d = max(cmp_["rel_diff"][ax].values())
+            line += f" {cmp_['batch'][ax]['e_rms']:11.5f} {100 * d:7.3f}%"
+        print(line)
+    alt = summary["altitude"]
+    lat = summary["latency_us"]
+    print(
+        f"altitude e_rms {alt['e_rms']:.4f} m, final {alt['final_m']:.3f} m; "
+        f"latency p50 {lat['p50']:.0f} µs, p99 {lat['p99']:.0f} µs"
+    )
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = Path(args.config) if args.config else default_demo_config()
+    cfg = load_config(cfg_path)  # fails here, with the field and file, before any process
+    duration = args.duration if args.duration is not None else cfg.run.duration_s
+    sim_port, ctl_port = free_udp_port(), free_udp_port()
+    clock = "realtime" if args.realtime else "lockstep"
+    vehicle_tlog, ctl_tlog = out / "vehicle.tlog", out / "controller.tlog"
+    summary_path, trace_path = out / "summary.json", out / "trace.csv"
+    sim_cmd = _cli(
+        "sim",
+        "--bind",
+        f"127.0.0.1:{sim_port}",
+        "--remote",
+        f"127.0.0.1:{ctl_port}",
+        "--clock",
+        clock,
+        "--config",
+        str(cfg_path),
+        "--tlog",
+        str(vehicle_tlog),
+        "--report",
+        str(out / "vehicle_report.json"),
+        "--quiet",
+    )
+    fly_cmd = _cli(
+        "fly",
+        "--connect",
+        f"udpin:127.0.0.1:{ctl_port}",
+        "--config",
+        str(cfg_path),
+        "--tlog",
+        str(ctl_tlog),
+        "--summary",
+        str(summary_path),
+        "--trace",
+        str(trace_path),
+        "--duration",
+        str(duration),
+    ) + (["--quiet"] if args.quiet else [])
+    t0 = time.perf_counter()
+    sim = subprocess.Popen(sim_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        fly = subprocess.run(fly_cmd, check=False)
+    finally:
+        sim.terminate()
+        try:
+            _, sim_err = sim.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            _, sim_err = sim.communicate()
+    wall = time.perf_counter() - t0
+    if not summary_path.exists():
+        raise QuadmracError(
+            f"the controller wrote no summary (exit {fly.returncode}); simulator said: "
+            f"{sim_err.strip()[-500:]}"
+        )
+    summary = json.loads(summary_path.read_text())
+    summary["clock"] = clock
+    summary["wall_s"] = wall
+    summary["tlogs"] = [str(vehicle_tlog), str(ctl_tlog)]
+    rep_path = out / "vehicle_report.json"
+    if rep_path.exists():
+        rep = json.loads(rep_path.read_text())
+        summary["failsafes"] = summary.get("failsafes", []) + [
+            e for e in rep.get("events", []) if e["kind"] == "offboard_lost"
+        ]
+        summary["vehicle"] = {k: rep[k] for k in ("rx_frames", "tx_frames", "rejected", "events")}
+    if not args.no_compare and clock == "lockstep" and summary.get("samples"):
+        summary["agreement"] = compare_with_batch(cfg_path, summary, duration)
+    summary_path.write_text(json.dumps(summary, indent=2) + "\n")
+    from quadmrac_offboard.offboard.plots import demo_plots
+
+    figs = demo_plots(trace_path, out)
+    print_table(summary)
+    if "agreement" in summary:
+        print(
+            f"agreement with the batch run: largest relative difference "
+            f"{100 * summary['agreement']['max_rel_diff']:.3f} %"
+        )
+    print(f"wrote {summary_path}, {len(figs)} plots, tlogs in {out} ({wall:.1f} s wall)")
+    if summary.get("error"):
+        print(f"quadmrac demo: controller: {summary['error']}", file=sys.stderr)
+        return 1
+    if any(not math.isfinite(summary["axes"][ax]["e_rms"]) for ax in AXES):
+        return 1
+    return 0

@@ -1,0 +1,466 @@
+"""The offboard session as a state machine without I/O.
+
+Feed it decoded frames (:meth:`FlightSession.on_frame`) and wall-clock ticks
+(:meth:`FlightSession.on_tick`); it returns the messages to send. The flight runs on the
+vehicle's clock (``time_boot_ms`` of ATTITUDE), so a lockstep flight is deterministic and
+the control dt is the vehicle's, not the loop's.
+
+Phases: wait for an autopilot's heartbeat -> set stream rates and stream neutral setpoints
+for ``offboard.prestream_s`` -> request OFFBOARD -> arm (the flight's t = 0 is the first
+ATTITUDE after the arm ACK) -> fly the configured commands -> land (or hand back) -> done.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.control.build import axis_bounds, build_controller
+from quadmrac_offboard.control.controller import MracController
+from quadmrac_offboard.control.layout import AXES, D_ENORM, D_THETA, D_XM0, N_DA, U_F
+from quadmrac_offboard.experiments.kernel import command_at
+from quadmrac_offboard.experiments.simulate import command_matrix
+from quadmrac_offboard.mavlink.codec import Frame
+from quadmrac_offboard.offboard import signals
+
+OFFBOARD_MAIN = 6
+AUTO_MAIN, LAND_SUB = 4, 6
+MAV_RESULT_ACCEPTED = 0
+CMD_ARM, CMD_SET_MODE, CMD_INTERVAL = 400, 176, 511
+TRACE_COLUMNS = (
+    ["t", "phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d"]
+    + ["r_roll", "r_pitch", "r_yaw", "r_z", "u_f", "u_tx", "u_ty", "u_tz"]
+    + ["xm_roll", "xm_pitch", "xm_yaw", "theta_hat_roll", "theta_hat_pitch", "theta_hat_yaw"]
+    + ["e_norm_roll", "e_norm_pitch", "e_norm_yaw", "frozen"]
+)
+
+
+class Phase(enum.Enum):
+    WAIT_VEHICLE = "waiting for the vehicle"
+    PRESTREAM = "streaming setpoints"
+    OFFBOARD = "requesting OFFBOARD"
+    ARM = "arming"
+    FLY = "flying"
+    END = "landing / handing back"
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass
+class PendingCommand:
+    command: int
+    params: list[float]
+    sent_at: float
+    tries: int = 1
+
+
+@dataclass
+class Metrics:
+    n: int = 0
+    sum_e2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sup_e: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sum_th2: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sum_ez2: float = 0.0
+
+
+class FlightSession:
+    """One flight of the MRAC over MAVLink; see the module docstring."""
+
+    def __init__(self, cfg: ExperimentConfig, duration_s: float | None = None) -> None:
+        self.cfg = cfg
+        self.o = cfg.offboard
+        self.duration_s = cfg.run.duration_s if duration_s is None else duration_s
+        self.mav = mavlink.MAVLink(None, srcSystem=self.o.sysid, srcComponent=self.o.compid)
+        vectors = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
+        self.ctrl = MracController(vectors)
+        self._warm_up()
+        self.bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
+        self.theta_ideal = vectors.theta_ideal
+        self.cp = command_matrix(cfg)
+        self.r4 = np.zeros(4)
+        self.phase = Phase.WAIT_VEHICLE
+        self.target: tuple[int, int] | None = None
+        self.events: list[dict[str, Any]] = []
+        self.error: str | None = None
+        self.pending: PendingCommand | None = None
+        self.vt = 0.0  # latest vehicle time (s)
+        self.phase_t = 0.0
+        self.t0: float | None = None  # vehicle time of the flight's t = 0
+        self.t_prev: float | None = None
+        self.z_up = 0.0
+        self.vz_up = 0.0
+        self.last_hb_vt = -1e9
+        self.last_hb_wall = -1e9
+        self.last_att_wall: float | None = None
+        self.link_lost_since: float | None = None
+        self.lost_s = 0.0
+        self.losses = 0
+        self.vehicle_mode: tuple[int, int] = (0, 0)
+        self.vehicle_armed = False
+        self.last_setpoint: Any = None
+        self.metrics = Metrics()
+        self.trace: list[list[float]] = []
+        self.samples = 0
+        self.dt_rejected = 0
+        self.meas_rejected = 0
+        self.other_vehicles: set[int] = set()
+        self.u_last = np.zeros(4)
+        self.rest_sum = np.zeros(8)  # pre-arm measurements, averaged for the initial state
+        self.rest_n = 0
+        self.z_end: float | None = None
+
+    def _warm_up(self) -> None:
+        """Load the compiled step now: its first call costs up to seconds, which a lockstep
+        vehicle would spend waiting and a real-time one would see as a dropped stream."""
+        meas = np.zeros(8)
+        self.ctrl.reset(meas)
+        self.ctrl.step(meas, np.zeros(4), self.cfg.run.control_period_s)
+        self.ctrl.reset(meas)
+
+    # ------------------------------------------------------------------ helpers
+    def _event(self, kind: str, text: str) -> None:
+        self.events.append({"t_s": round(self.flight_time(), 4), "kind": kind, "text": text})
+
+    def flight_time(self) -> float:
+        return self.vt - self.t0 if self.t0 is not None else 0.0
+
+    def _set_phase(self, p: Phase) -> None:
+        self.phase = p
+        self.phase_t = self.vt
+
+    def _heartbeat(self) -> Any:
+        # MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE
+        return self.mav.heartbeat_encode(18, 8, 0, 0, 4, 3)
+
+    def _command(self, command: int, params: list[float]) -> Any:
+        assert self.target is not None
+        self.pending = PendingCommand(command, params, self.vt)
+        return self._command_msg(command, params)
+
+    def _command_msg(self, command: int, params: list[float]) -> Any:
+        assert self.target is not None
+        return self.mav.command_long_encode(self.target[0], self.target[1], command, 0, *params)
+
+    def neutral_setpoint(self) -> Any:
+        """A setpoint that asks for nothing (keeps the stream alive, moves no motor)."""
+        assert self.target is not None
+        if self.o.output == "actuator":
+            return self.mav.set_actuator_control_target_encode(
+                0, 0, self.target[0], self.target[1], [0.0] * 8
+            )
+        return self.mav.set_attitude_target_encode(
+            0, self.target[0], self.target[1], 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
+        )
+
+    def setpoint_from(self, u: np.ndarray, t_ms: int) -> Any:
+        """The controller's output [F, τx, τy, τz] in the configured MAVLink form."""
+        assert self.target is not None
+        v = self.cfg.vehicle
+        ts, tc = self.target
+        if self.o.output == "actuator":
+            c = signals.actuator_controls(u, v.torque_max, v.thrust_max_n)
+            return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, c)
+        if self.o.output == "attitude":
+            xm = [float(self.ctrl.diag[i * N_DA + D_XM0]) for i in range(3)]
+            q = signals.quaternion(xm[0], xm[1], xm[2])
+            thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
+            return self.mav.set_attitude_target_encode(t_ms, ts, tc, 7, q, 0.0, 0.0, 0.0, thrust)
+        raise NotImplementedError(f"output {self.o.output!r} is not built yet (see docs)")
+
+    # ------------------------------------------------------------------ input
+    def on_frame(self, f: Frame, wall: float) -> list[Any]:
+        """React to one frame from the link; returns the messages to send."""
+        out: list[Any] = []
+        m = f.msg
+        t = m.get_type()
+        if t == "HEARTBEAT":
+            self._on_heartbeat(f, out)
+            return out
+        if self.target is None or (f.sysid, f.compid) != self.target:
+            other = self.target is not None and f.sysid != self.target[0]
+            if (
+                other
+                and f.sysid not in self.other_vehicles
+                and t in ("ATTITUDE", "LOCAL_POSITION_NED")
+            ):
+                self.other_vehicles.add(f.sysid)
+                self._event("other_vehicle", f"ignoring telemetry of system {f.sysid}")
+            return out
+        if t == "LOCAL_POSITION_NED":
+            z, vz = float(m.z), float(m.vz)
+            if math.isfinite(z) and math.isfinite(vz):
+                self.z_up, self.vz_up = -z, -vz
+        elif t == "COMMAND_ACK":
+            self._on_ack(m, out)
+        elif t == "STATUSTEXT":
+            txt = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+            if "Failsafe" in txt or "denied" in txt:
+                self._event("vehicle", txt)
+        elif t == "ATTITUDE":
+            self._on_attitude(m, wall, out)
+        return out
+
+    def _on_heartbeat(self, f: Frame, out: list[Any]) -> None:
+        m = f.msg
+        if m.autopilot == 8 or m.type in (6, 18):  # not an autopilot: GCS or companion
+            return
+        if self.target is None:
+            want = self.o.target_sysid
+            if want and f.sysid != want:
+                return
+            self.target = (f.sysid, f.compid)
+            self._event("vehicle", f"vehicle {f.sysid}/{f.compid} found (autopilot {m.autopilot})")
+            out.append(self._heartbeat())
+            period_us = self.cfg.run.control_period_s * 1e6
+            for mid in (30, 32):  # ATTITUDE, LOCAL_POSITION_NED at the control rate
+                out.append(self._command_msg(CMD_INTERVAL, [mid, period_us, 0, 0, 0, 0, 0]))
+            out.append(self.neutral_setpoint())
+            self._set_phase(Phase.PRESTREAM)
+            return
+        if (f.sysid, f.compid) != self.target:
+            if f.sysid not in self.other_vehicles and f.sysid != self.target[0]:
+                self.other_vehicles.add(f.sysid)
+                self._event("other_vehicle", f"second vehicle {f.sysid} on the link: ignored")
+            return
+        cm = int(m.custom_mode)
+        mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
+        armed = bool(m.base_mode & 128)
+        if self.phase == Phase.FLY:
+            if mode[0] != OFFBOARD_MAIN:
+                self._event("left_offboard", f"vehicle left OFFBOARD (mode {mode[0]}/{mode[1]})")
+                self._set_phase(Phase.END)
+            elif not armed:
+                self._event("disarmed", "vehicle disarmed in flight")
+                self._set_phase(Phase.END)
+        self.vehicle_mode, self.vehicle_armed = mode, armed
+
+    def _on_ack(self, m: Any, out: list[Any]) -> None:
+        p = self.pending
+        if p is None or int(m.command) != p.command:
+            return
+        self.pending = None
+        ok = int(m.result) == MAV_RESULT_ACCEPTED
+        if p.command == CMD_SET_MODE and self.phase == Phase.OFFBOARD:
+            if not ok:
+                self._fail(f"vehicle refused OFFBOARD (MAV_RESULT {int(m.result)})")
+                return
+            self._event("offboard", "OFFBOARD accepted")
+            self._set_phase(Phase.ARM)
+            out.append(self._command(CMD_ARM, [1, 0, 0, 0, 0, 0, 0]))
+        elif p.command == CMD_ARM and self.phase == Phase.ARM:
+            if not ok:
+                self._fail(f"vehicle refused to arm (MAV_RESULT {int(m.result)})")
+                return
+            self._event("armed", "armed; flight starts at the next ATTITUDE")
+            self._set_phase(Phase.FLY)
+
+    def _fail(self, why: str) -> None:
+        self.error = why
+        self._event("error", why)
+        self._set_phase(Phase.FAILED)
+
+    def _on_attitude(self, m: Any, wall: float, out: list[Any]) -> None:
+        vt = float(m.time_boot_ms) / 1000.0
+        if self.last_att_wall is not None and self.link_lost_since is not None:
+            gap = wall - self.link_lost_since
+            self.lost_s += gap
+            self._event("link_recovered", f"telemetry back after {gap:.3f} s")
+            self.link_lost_since = None
+            if self.phase == Phase.FLY and self.t0 is not None:
+                meas = self._meas(m)
+                if meas is not None:
+                    self.ctrl.resync(meas)
+        self.last_att_wall = wall
+        if vt + 1.0 < self.vt:
+            self._event("time_reset", f"vehicle time jumped back {self.vt:.3f} -> {vt:.3f} s")
+            self.t_prev = None
+        self.vt = vt
+        if self.vt - self.last_hb_vt >= 1.0:
+            out.append(self._heartbeat())
+            self.last_hb_vt = self.vt
+            self.last_hb_wall = wall
+        self._retry(out)
+        ph = self.phase
+        if ph in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM):
+            rest = self._meas(m)
+            if rest is not None:
+                self.rest_sum += rest
+                self.rest_n += 1
+        if ph == Phase.PRESTREAM:
+            out.append(self.neutral_setpoint())
+            if self.vt - self.phase_t >= self.o.prestream_s:
+                self._set_phase(Phase.OFFBOARD)
+                out.append(self._command(CMD_SET_MODE, [1, OFFBOARD_MAIN, 0, 0, 0, 0, 0]))
+        elif ph == Phase.OFFBOARD:
+            out.append(self.neutral_setpoint())
+        elif ph == Phase.ARM:
+            pass  # silent until the ACK: the flight's first setpoint answers its first sample
+        elif ph == Phase.FLY:
+            self._fly(m, out)
+        elif ph == Phase.END:
+            out.append(self.neutral_setpoint())  # keeps a lockstep vehicle's clock going
+            if not self.vehicle_armed or self.vt - self.phase_t > 15.0:
+                self._set_phase(Phase.DONE)
+
+    def _retry(self, out: list[Any]) -> None:
+        p = self.pending
+        if p is None or self.vt - p.sent_at < self.o.command_timeout_s:
+            return
+        if p.tries >= self.o.command_retries:
+            self.pending = None
+            self._fail(f"no COMMAND_ACK for command {p.command} after {p.tries} tries")
+            return
+        p.tries += 1
+        p.sent_at = self.vt
+        out.append(self._command_msg(p.command, p.params))
+
+    def _meas(self, m: Any) -> np.ndarray | None:
+        meas = signals.measurement(m, self.z_up, self.vz_up)
+        if not np.all(np.isfinite(meas)):
+            self.meas_rejected += 1
+            return None
+        return meas
+
+    def rest_state(self, first: np.ndarray) -> np.ndarray:
+        """Where the reference models start: the vehicle at rest before arming, its noisy
+        attitude averaged over the pre-arm stream (rates taken as 0), not one noisy sample
+        (a 0.08 rad noise sample would otherwise become a reference-model transient)."""
+        if self.rest_n == 0:
+            return first
+        rest = self.rest_sum / self.rest_n
+        rest[1::2] = 0.0  # at rest: no angular rates, no climb
+        rest[6] = first[6]
+        return rest
+
+    def _fly(self, m: Any, out: list[Any]) -> None:
+        meas = self._meas(m)
+        if self.t0 is None:
+            if meas is None:
+                return
+            self.t0 = self.vt
+            self.ctrl.reset(self.rest_state(meas))
+            self.t_prev = None
+        t = self.vt - self.t0
+        if t >= self.duration_s - 1e-9:
+            self._end_flight(out)
+            return
+        dt = self.cfg.run.control_period_s if self.t_prev is None else self.vt - self.t_prev
+        if dt < self.o.dt_min_s and self.t_prev is not None:
+            self.dt_rejected += 1  # duplicate or reordered sample: keep the last setpoint
+            if self.last_setpoint is not None:
+                out.append(self.last_setpoint)
+            return
+        dt = min(dt, self.o.dt_max_s)
+        self.t_prev = self.vt
+        if meas is None:
+            if self.last_setpoint is not None:
+                out.append(self.last_setpoint)
+            return
+        command_at(self.cp, t, self.r4)
+        u = self.ctrl.step(meas, self.r4, dt)
+        self.u_last[:] = u
+        sp = self.setpoint_from(u, round(self.vt * 1000))
+        self.last_setpoint = sp
+        out.append(sp)
+        self._account(t, meas, u)
+
+    def _account(self, t: float, meas: np.ndarray, u: np.ndarray) -> None:
+        d = self.ctrl.diag
+        mt = self.metrics
+        mt.n += 1
+        en = np.array([d[i * N_DA + D_ENORM] for i in range(3)])
+        th = np.array([d[i * N_DA + D_THETA] for i in range(3)])
+        mt.sum_e2 += en * en
+        mt.sum_th2 += (th - self.theta_ideal) ** 2
+        if t >= self.cfg.metrics.sup_after_s - 1e-9:
+            np.maximum(mt.sup_e, en, out=mt.sup_e)
+        ez = self.r4[3] - meas[6]
+        mt.sum_ez2 += ez * ez
+        self.samples += 1
+        row = [t, *meas.tolist(), *self.r4.tolist(), *u.tolist()]
+        row += [float(d[i * N_DA + D_XM0]) for i in range(3)] + th.tolist() + en.tolist()
+        row.append(1.0 if self.link_lost_since is not None else 0.0)
+        self.trace.append(row)
+
+    def _end_flight(self, out: list[Any]) -> None:
+        self.z_end = self.z_up
+        self._event("flight_end", f"flight of {self.duration_s:g} s complete")
+        self._set_phase(Phase.END)
+        if self.o.land_at_end:
+            out.append(self._command_msg(CMD_SET_MODE, [1, AUTO_MAIN, LAND_SUB, 0, 0, 0, 0]))
+        else:
+            out.append(self._command_msg(CMD_SET_MODE, [1, 3, 0, 0, 0, 0, 0]))  # POSCTL
+        out.append(self.neutral_setpoint())
+
+    # ------------------------------------------------------------------ wall clock
+    def on_tick(self, wall: float) -> list[Any]:
+        """Heartbeat without telemetry, and the telemetry watchdog."""
+        out: list[Any] = []
+        if (
+            self.target is not None
+            and wall - self.last_hb_wall >= 1.0
+            and (self.last_att_wall is None or wall - self.last_att_wall > 1.0)
+        ):
+            out.append(self._heartbeat())
+            self.last_hb_wall = wall
+        if (
+            self.phase == Phase.FLY
+            and self.last_att_wall is not None
+            and self.link_lost_since is None
+            and wall - self.last_att_wall > self.o.telemetry_timeout_s
+        ):
+            self.link_lost_since = self.last_att_wall
+            self.losses += 1
+            self._event("link_lost", f"no ATTITUDE for {self.o.telemetry_timeout_s:g} s")
+        if self.link_lost_since is not None and self.phase == Phase.FLY:
+            pol = self.o.loss_policy
+            if pol == "hold_last" and self.last_setpoint is not None:
+                out.append(self.last_setpoint)
+            elif pol == "level_hover" and self.target is not None:
+                u = np.array([self.cfg.plant.mass_kg * self.cfg.plant.g_mps2, 0.0, 0.0, 0.0])
+                out.append(self.setpoint_from(u, int(self.vt * 1000)))
+        return out
+
+    @property
+    def frozen(self) -> bool:
+        return self.link_lost_since is not None
+
+    # ------------------------------------------------------------------ results
+    def summary(self) -> dict[str, Any]:
+        mt = self.metrics
+        n = max(mt.n, 1)
+        axes = {}
+        for i, ax in enumerate(AXES):
+            b = self.bounds[ax]
+            axes[ax] = {
+                "e_rms": math.sqrt(mt.sum_e2[i] / n),
+                "e_norm_discrete": math.sqrt(mt.sum_e2[i]),
+                "e_sup": float(mt.sup_e[i]),
+                "theta_err_norm_discrete": math.sqrt(mt.sum_th2[i]),
+                "theta_hat_final": float(self.ctrl.state[6 + i]),
+                "theta_ideal": float(self.theta_ideal[i]),
+                "c1": b.c1,
+                "c2": b.c2,
+            }
+        return {
+            "duration_s": self.samples * self.cfg.run.control_period_s,
+            "control_rate_hz": 1.0 / self.cfg.run.control_period_s,
+            "output": self.o.output,
+            "axes": axes,
+            "altitude": {
+                "e_rms": math.sqrt(mt.sum_ez2 / n),
+                "final_m": self.z_up if self.z_end is None else self.z_end,
+            },
+            "samples": self.samples,
+            "phase": self.phase.name,
+            "error": self.error,
+            "events": self.events,
+            "dt_rejected": self.dt_rejected,
+            "measurements_rejected": self.meas_rejected,
+        }

@@ -1,0 +1,244 @@
+"""One interface for the vehicle's physics, and the paper's plant behind it.
+
+The autopilot only calls what :class:`PlantBackend` declares, so the paper's model and
+JSBSim's quadrotor (:mod:`sim_bridge.jsbsim_plant`) are interchangeable; the conformance
+test in tests/test_plant_backends.py holds both to it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from quadmrac_offboard.config import ExperimentConfig, PlantConfig
+from sim_bridge import rng as rng_mod
+from sim_bridge.disturbances import measure
+from sim_bridge.dynamics import (
+    MODEL_DECENTRALIZED,
+    N_X,
+    PL_B,
+    PL_G,
+    PL_JX,
+    PL_JY,
+    PL_JZ,
+    PL_MASS,
+    PL_MODEL,
+    PL_TAU_M,
+    X_W,
+    control_effectiveness,
+    hover_rotor_speed,
+    plant_vector,
+    refresh_derived,
+    rotor_speed_command,
+)
+from sim_bridge.inner_loops import (
+    IL_ATT_P,
+    IL_F_MAX,
+    IL_G,
+    IL_LAMBDA,
+    IL_LAND_V,
+    IL_MASS,
+    IL_RATE_I,
+    IL_RATE_MAX,
+    IL_RATE_P,
+    IL_TAU_MAX,
+    N_IL,
+    N_IS,
+    N_SP,
+    fly,
+)
+from sim_bridge.stepping import draws_at
+
+PREFLIGHT_STREAM = 0x7FFF  # noise stream while disarmed; flight n uses stream n - 1
+
+
+class PlantBackend(Protocol):
+    """What the autopilot needs from a physics engine."""
+
+    name: str
+    dt: float  # physics step (s)
+
+    def reset(self, stream: int) -> None:
+        """Back to the configured initial state, random stream ``stream`` restarted."""
+
+    def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
+        """n physics steps under set-point kind/values; False if the state blew up."""
+
+    def truth(self) -> np.ndarray:
+        """[φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż] (rad, rad/s, m up, m/s up)."""
+
+    def measurement(self) -> np.ndarray:
+        """The same with the sensor noise model applied."""
+
+    def thrust_n(self) -> float:
+        """Total rotor thrust now (N)."""
+
+    def rotor_speeds(self) -> np.ndarray:
+        """Rotor speeds (rad/s)."""
+
+    def hover_thrust_n(self) -> float:
+        """Thrust that balances the weight (N)."""
+
+    def set_physical(self, name: str, value: float) -> None:
+        """Change a physical parameter in flight (mass_kg, jx_kgm2, jy_kgm2, jz_kgm2)."""
+
+
+def plant_from_config(p: PlantConfig) -> np.ndarray:
+    """The plant parameter vector of a [plant] config section."""
+    return plant_vector(
+        mass_kg=p.mass_kg,
+        arm_m=p.arm_m,
+        jx_kgm2=p.jx_kgm2,
+        jy_kgm2=p.jy_kgm2,
+        jz_kgm2=p.jz_kgm2,
+        g_mps2=p.g_mps2,
+        thrust_coeff=p.thrust_coeff,
+        drag_coeff=p.drag_coeff,
+        rotor_inertia_kgm2=p.rotor_inertia_kgm2,
+        rotor_min_rad_s=p.rotor_min_rad_s,
+        rotor_max_rad_s=p.rotor_max_rad_s,
+        motor_tau_s=p.motor_tau_s,
+        model=p.model,
+        gyroscopic=p.gyroscopic,
+        ground=p.ground,
+    )
+
+
+def inner_loop_vector(cfg: ExperimentConfig, lam: np.ndarray) -> np.ndarray:
+    """Inner-loop parameters from the vehicle config and the control effectiveness Λ."""
+    v = cfg.vehicle
+    il = np.zeros(N_IL)
+    il[IL_ATT_P : IL_ATT_P + 3] = v.attitude_p
+    il[IL_RATE_P : IL_RATE_P + 3] = v.rate_p
+    il[IL_RATE_I : IL_RATE_I + 3] = v.rate_i
+    il[IL_RATE_MAX : IL_RATE_MAX + 3] = v.rate_max
+    il[IL_LAMBDA : IL_LAMBDA + 3] = lam
+    il[IL_TAU_MAX : IL_TAU_MAX + 3] = v.torque_max
+    il[IL_F_MAX] = v.thrust_max_n
+    il[IL_MASS] = cfg.plant.mass_kg
+    il[IL_G] = cfg.plant.g_mps2
+    il[IL_LAND_V] = v.land_speed_mps
+    return il
+
+
+def steps_of(period: float, dt: float) -> int:
+    return max(1, round(period / dt))
+
+
+class PaperPlant:
+    """Equations (9)-(12) with mixing (8), ζ and sensor noise: the batch kernel's stepping."""
+
+    name = "paper"
+
+    def __init__(self, cfg: ExperimentConfig) -> None:
+        p = cfg.plant
+        self.cfg = cfg
+        self.dt = cfg.run.dt_s
+        self.pl = plant_from_config(p)
+        self.il = inner_loop_vector(cfg, control_effectiveness(self.pl))
+        self.ist = np.zeros(N_IS)
+        self.inner_every = steps_of(cfg.vehicle.inner_period_s, self.dt)
+        pz, s = cfg.perturbation, cfg.sensor
+        self.zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
+        self.zeta_max = pz.zeta_max
+        self.zeta_hold = steps_of(pz.hold_s, self.dt)
+        self.sens_std = np.array(
+            [s.angle_std_rad, s.rate_std_rad_s] * 3 + [s.z_std_m, s.vz_std_mps]
+        )
+        self.sens_hold = steps_of(s.hold_s, self.dt)
+        self.x0 = np.zeros(N_X)
+        ini = cfg.initial
+        self.x0[0], self.x0[2], self.x0[4] = ini.attitude_rad
+        self.x0[1], self.x0[3], self.x0[5] = ini.rates_rad_s
+        self.x0[6], self.x0[7] = ini.z_m, ini.vz_mps
+        if ini.hover_rotors:
+            self.x0[X_W : X_W + 4] = hover_rotor_speed(self.pl)
+        self.x = self.x0.copy()
+        self.u = np.zeros(4)
+        self.work = np.zeros((6, N_X))
+        self.zeta = np.zeros(6)
+        self.noise = np.zeros(8)
+        self._meas = np.zeros(8)
+        self.k = 0
+        self.rng = rng_mod.new_state(cfg.run.seed, PREFLIGHT_STREAM)
+        self._sp = np.zeros(N_SP)
+        self.reset(PREFLIGHT_STREAM)
+
+    def reset(self, stream: int) -> None:
+        self.x[:] = self.x0
+        self.k = 0
+        self.ist[:] = 0.0
+        self.rng = rng_mod.new_state(self.cfg.run.seed, stream)
+        draws_at(
+            0,
+            self.rng,
+            self.zeta_std,
+            self.zeta_max,
+            self.zeta_hold,
+            self.sens_std,
+            self.sens_hold,
+            self.zeta,
+            self.noise,
+        )
+
+    def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
+        self._sp[:] = sp[:N_SP]
+        k = fly(
+            kind,
+            self._sp,
+            self.il,
+            self.ist,
+            self.inner_every,
+            self.pl,
+            self.x,
+            self.u,
+            n,
+            self.k,
+            self.dt,
+            self.work,
+            self.rng,
+            self.zeta_std,
+            self.zeta_max,
+            self.zeta_hold,
+            self.sens_std,
+            self.sens_hold,
+            self.zeta,
+            self.noise,
+        )
+        if k < 0:
+            return False
+        self.k = k
+        return True
+
+    def truth(self) -> np.ndarray:
+        return self.x[:8].copy()
+
+    def measurement(self) -> np.ndarray:
+        measure(self.x, self.noise, self._meas)
+        return self._meas.copy()
+
+    def thrust_n(self) -> float:
+        if self.pl[PL_MODEL] == MODEL_DECENTRALIZED:
+            return float(self.u[0])
+        w = self.rotor_speeds()
+        return float(self.pl[PL_B] * np.sum(w * w))
+
+    def rotor_speeds(self) -> np.ndarray:
+        if self.pl[PL_TAU_M] > 0.0:
+            return self.x[X_W : X_W + 4].copy()
+        w = np.zeros(4)  # no motor lag: the rotors are at their command
+        rotor_speed_command(self.pl, self.u, w)
+        return w
+
+    def hover_thrust_n(self) -> float:
+        return float(self.pl[PL_MASS] * self.pl[PL_G])
+
+    def set_physical(self, name: str, value: float) -> None:
+        idx = {"mass_kg": PL_MASS, "jx_kgm2": PL_JX, "jy_kgm2": PL_JY, "jz_kgm2": PL_JZ}
+        if name not in idx:
+            raise KeyError(name)
+        self.pl[idx[name]] = value
+        refresh_derived(self.pl)
+        self.il[IL_LAMBDA : IL_LAMBDA + 3] = control_effectiveness(self.pl)
+        self.il[IL_MASS] = self.pl[PL_MASS]

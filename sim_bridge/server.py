@@ -1,0 +1,267 @@
+"""The vehicle on the wire: an asyncio UDP endpoint around the :class:`Autopilot`, with
+a real-time clock or a lockstep clock.
+
+- real time: the physics advances in fixed steps to follow the wall clock; tick instants
+  are ``t0 + n · tick`` (no accumulated drift), the last fraction of a millisecond before
+  each one is spun, not slept, because epoll sleeps in whole milliseconds.
+- lockstep: one control period per setpoint received, as fast as the loop allows. With
+  nobody sending setpoints the vehicle still advances one period every
+  ``vehicle.lockstep_idle_s`` of wall time (so heartbeats keep a plain ground station
+  connected); before any client has spoken, the boot heartbeat is repeated each second.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.mavlink.tlog import TlogWriter
+from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint
+from sim_bridge.autopilot import Autopilot
+from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
+
+SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
+PEER_EXPIRY_S = 10.0
+
+
+@dataclass
+class ServerStats:
+    rx_datagrams: int = 0
+    rx_frames: int = 0
+    tx_frames: int = 0
+    advances: int = 0
+    idle_advances: int = 0
+    late_ticks: int = 0
+    clock_slips: int = 0
+    peers: set[Addr] = field(default_factory=set)
+
+
+def make_plant(cfg: ExperimentConfig, backend: str) -> PlantBackend:
+    if backend == "paper":
+        return PaperPlant(cfg)
+    if backend == "jsbsim":
+        raise ValueError("--backend jsbsim: the JSBSim quadrotor backend is not built yet")
+    raise ValueError(f"--backend: unknown plant backend {backend!r} (paper, jsbsim)")
+
+
+def warm_up(plant: PlantBackend) -> None:
+    """Compile every set-point path before the clock starts (numba compiles on first call),
+    then put the plant back where it was."""
+    import numpy as np
+
+    from sim_bridge.inner_loops import SP_NAMES
+    from sim_bridge.plant_backend import PREFLIGHT_STREAM
+
+    for kind in range(len(SP_NAMES)):
+        plant.step(kind, np.zeros(4), 1)
+    plant.reset(PREFLIGHT_STREAM)
+
+
+class SimServer:
+    """``quadmrac sim``: serve the vehicle until the simulated duration has passed."""
+
+    def __init__(
+        self,
+        cfg: ExperimentConfig,
+        *,
+        bind: Addr = ("0.0.0.0", 14580),
+        remote: Addr | None = ("127.0.0.1", 14540),
+        clock: str = "realtime",
+        backend: str = "paper",
+        tlog: str | Path | None = None,
+        duration_s: float | None = None,
+        tick_s: float = 0.001,
+    ) -> None:
+        if clock not in ("realtime", "lockstep"):
+            raise ValueError(f"--clock: expected realtime or lockstep, got {clock!r}")
+        self.cfg = cfg
+        self.plant = make_plant(cfg, backend)
+        warm_up(self.plant)
+        self.ap = Autopilot(cfg, self.plant)
+        self.codec = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+        self.bind = bind
+        self.remote = remote
+        self.clock = clock
+        self.tlog = TlogWriter(tlog) if tlog else None
+        self.duration_steps = None if duration_s is None else steps_of(duration_s, self.plant.dt)
+        self.period_steps = steps_of(cfg.run.control_period_s, self.plant.dt)
+        self.tick_steps = steps_of(tick_s, self.plant.dt)
+        self.endpoint = UdpEndpoint()
+        self.stats = ServerStats()
+        self.peers: dict[Addr, float] = {}
+        self.heard_client = False
+        self._last_advance = time.monotonic()
+        self._done = asyncio.Event()
+        self._wake = asyncio.Event()
+        self.send_times: list[float] = []  # wall times of ATTITUDE sends (jitter bench)
+        self.record_send_times = False
+        self._held: list[Any] = []
+
+    # ------------------------------------------------------------------ wire
+    def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        now = time.monotonic()
+        self.stats.rx_datagrams += 1
+        if self.tlog is not None:
+            self.tlog.write(data)
+        if addr not in self.peers:
+            self.stats.peers.add(addr)
+        self.peers[addr] = now
+        if not self.heard_client:
+            self.heard_client = True
+            self.ap.outbox[:0] = self._held
+            self._held = []
+            self.flush()
+        stepped = False
+        for f in self.codec.feed(data):
+            self.stats.rx_frames += 1
+            if f.sysid == self.ap.sysid and f.compid == self.ap.compid:
+                self.ap.rejects["frame with our own ids"] += 1
+                continue
+            before = self.ap.offboard_sp.t_s
+            self.ap.handle(f)
+            if (
+                self.clock == "lockstep"
+                and f.msgid in SETPOINT_IDS
+                and self.ap.offboard_sp.t_s != before
+                and not self._finished()
+            ):
+                self._advance(self.period_steps)
+                stepped = True
+        if not stepped:
+            self.flush()
+
+    def _targets(self) -> list[Addr]:
+        now = time.monotonic()
+        for a, seen in list(self.peers.items()):
+            if now - seen > PEER_EXPIRY_S and a != self.remote:
+                del self.peers[a]
+        out = list(self.peers)
+        if self.remote is not None and self.remote not in self.peers:
+            out.append(self.remote)
+        return out
+
+    def flush(self) -> None:
+        """Pack and send everything the autopilot queued, to every partner."""
+        if not self.ap.outbox:
+            return
+        targets = self._targets()
+        msgs, self.ap.outbox = self.ap.outbox, []
+        for m in msgs:
+            raw = self.codec.pack(m)
+            self.stats.tx_frames += 1
+            if self.tlog is not None:
+                self.tlog.write(raw)
+            for a in targets:
+                self.endpoint.send(raw, a)
+            if self.record_send_times and m.get_msgId() == 30:
+                self.send_times.append(time.perf_counter())
+
+    def _advance(self, n: int) -> None:
+        self.ap.advance(n)
+        self.stats.advances += 1
+        self._last_advance = time.monotonic()
+        self.flush()
+        if self._finished():
+            self._done.set()
+
+    def _finished(self) -> bool:
+        return self.duration_steps is not None and self.ap.steps >= self.duration_steps
+
+    # ------------------------------------------------------------------ clocks
+    async def _realtime(self) -> None:
+        dt = self.plant.dt
+        tick = self.tick_steps * dt
+        t0 = time.perf_counter()
+        n = 0
+        while not self._done.is_set():
+            n += 1
+            target = t0 + n * tick
+            delay = target - time.perf_counter()
+            if delay > 0.0015:
+                await asyncio.sleep(delay - 0.0012)
+            while time.perf_counter() < target:
+                time.sleep(0)  # noqa: ASYNC251 - spin the last ms (epoll sleeps in whole ms), GIL released
+            behind = time.perf_counter() - target
+            if behind > tick:
+                self.stats.late_ticks += 1
+            if behind > 0.25:  # stalled (swapped out, stopped in a debugger): slip, no burst
+                self.stats.clock_slips += 1
+                t0 += behind
+            goal = n * self.tick_steps
+            if goal > self.ap.steps:
+                self._advance(goal - self.ap.steps)
+            await asyncio.sleep(0)  # let received datagrams in
+
+    async def _lockstep_idle(self) -> None:
+        idle = self.cfg.vehicle.lockstep_idle_s
+        last_hb = time.monotonic()
+        while not self._done.is_set():
+            await asyncio.sleep(min(0.05, idle / 4))
+            now = time.monotonic()
+            if not self.heard_client:
+                if now - last_hb >= 1.0:
+                    self.ap.outbox.append(self.ap.make_message(0))
+                    self.flush()
+                    last_hb = now
+                continue
+            if now - self._last_advance >= idle:
+                self.stats.idle_advances += 1
+                self._advance(self.period_steps)
+
+    async def run(self) -> dict[str, Any]:
+        await self.endpoint.open(self.bind, self._on_datagram)
+        if self.clock == "lockstep":
+            # Only the heartbeat until someone answers: the t = 0 telemetry waits for the
+            # first client, so what a client receives does not depend on when it started.
+            self._held, self.ap.outbox = self.ap.outbox, []
+            self.ap.outbox.append(self.ap.make_message(0))
+        self.flush()  # the boot heartbeat (and, in real time, the first telemetry)
+        self._last_advance = time.monotonic()
+        task = asyncio.create_task(
+            self._realtime() if self.clock == "realtime" else self._lockstep_idle()
+        )
+        try:
+            await self._done.wait()
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+            self.flush()
+            self.endpoint.close()
+            if self.tlog is not None:
+                self.tlog.close()
+        return self.report()
+
+    def stop(self) -> None:
+        self._done.set()
+
+    def report(self) -> dict[str, Any]:
+        ap = self.ap
+        rejects: Counter[str] = Counter(self.codec.rejects)
+        rejects.update(ap.rejects)
+        return {
+            "sim_time_s": ap.now,
+            "clock": self.clock,
+            "backend": self.plant.name,
+            "rx_datagrams": self.stats.rx_datagrams,
+            "rx_frames": self.stats.rx_frames,
+            "tx_frames": self.stats.tx_frames,
+            "advances": self.stats.advances,
+            "idle_advances": self.stats.idle_advances,
+            "late_ticks": self.stats.late_ticks,
+            "clock_slips": self.stats.clock_slips,
+            "peers": sorted(f"{h}:{p}" for h, p in self.stats.peers),
+            "rejected": dict(rejects),
+            "handled": dict(ap.handled),
+            "events": [{"t_s": round(e.t_s, 4), "kind": e.kind, "text": e.text} for e in ap.events],
+            "flights": ap.flights,
+            "armed": ap.armed,
+            "mode": ap.mode_name,
+        }

@@ -1,0 +1,68 @@
+"""`quadmrac demo` end to end: two processes on loopback, lockstep, compared with the batch
+simulation of the same config and seed; two runs give the same message sequence."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from pymavlink import mavutil
+
+from quadmrac_offboard.cli import main
+
+
+def messages(tlog: Path) -> list[tuple[str, Any]]:
+    """(type, fields) of every frame the controller received or sent, in order."""
+    log = mavutil.mavlink_connection(str(tlog))
+    out = []
+    while (m := log.recv_match()) is not None:
+        out.append((m.get_type(), repr(sorted(m.to_dict().items()))))  # repr: NaN == NaN
+    return out
+
+
+def test_demo_agrees_with_batch_and_is_deterministic(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["demo", "--out", str(a), "--duration", "6", "--quiet"]) == 0
+    s = json.loads((a / "summary.json").read_text())
+    for key in (
+        "duration_s",
+        "control_rate_hz",
+        "output",
+        "clock",
+        "axes",
+        "altitude",
+        "link",
+        "latency_us",
+        "failsafes",
+        "tlogs",
+    ):
+        assert key in s
+    assert s["clock"] == "lockstep" and s["output"] == "actuator"
+    assert s["control_rate_hz"] == 250.0 and s["samples"] == 1500
+    # The only difference from the batch run is MAVLink's float32 fields: well under 1 %.
+    assert s["agreement"]["max_rel_diff"] < 0.01, s["agreement"]
+    for ax in ("roll", "pitch", "yaw"):
+        assert 0.0 < s["axes"][ax]["e_rms"] < 1.0
+    assert abs(s["altitude"]["final_m"] - 1.0) < 0.3
+    for f in (
+        "demo_tracking.png",
+        "demo_errors.png",
+        "demo_theta_hat.png",
+        "demo_torques.png",
+        "vehicle.tlog",
+        "controller.tlog",
+        "trace.csv",
+    ):
+        assert (a / f).stat().st_size > 0, f
+    kinds = [e["kind"] for e in s["vehicle"]["events"]]
+    assert "armed" in kinds and "offboard_lost" not in kinds
+
+    assert main(["demo", "--out", str(b), "--duration", "6", "--quiet", "--no-compare"]) == 0
+    ma, mb = messages(a / "controller.tlog"), messages(b / "controller.tlog")
+    # The first frames differ only by how many boot heartbeats the vehicle repeated before
+    # the controller was up; from the controller's first setpoint on, all must be equal.
+    start_a = next(i for i, m in enumerate(ma) if m[0] == "SET_ACTUATOR_CONTROL_TARGET")
+    start_b = next(i for i, m in enumerate(mb) if m[0] == "SET_ACTUATOR_CONTROL_TARGET")
+    assert len(ma) - start_a > 3000
+    assert ma[start_a:] == mb[start_b:]
