@@ -300,10 +300,14 @@ def _tuples_to_lists(v: Any) -> Any:
 PACKAGE_DATA = Path(__file__).parent / "data"
 
 
+def bundled_config_path(name: str) -> Path:
+    """configs/NAME of a source checkout, else the copy installed with the package."""
+    repo = Path(__file__).resolve().parent.parent / "configs" / name
+    return repo if repo.exists() else PACKAGE_DATA / name
+
+
 def default_paper_config_path() -> Path:
-    """configs/paper.toml of a source checkout, else the copy installed with the package."""
-    repo = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
-    return repo if repo.exists() else PACKAGE_DATA / "paper.toml"
+    return bundled_config_path("paper.toml")
 
 
 def _read_with_extends(p: Path, depth: int) -> dict[str, Any]:
@@ -318,9 +322,8 @@ def _read_with_extends(p: Path, depth: int) -> dict[str, Any]:
     if depth > 8:
         raise ConfigError(str(p), "extends", "chain deeper than 8 files (a cycle?)")
     parent = (p.parent / base).resolve()
-    if not parent.exists() and p.resolve() != default_paper_config_path():
-        alt = PACKAGE_DATA / base
-        parent = alt if alt.exists() else parent
+    if not parent.exists() and (PACKAGE_DATA / base).exists():
+        parent = PACKAGE_DATA / base  # an installed copy extending a bundled one
     return merge(_read_with_extends(parent, depth + 1), table)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.kinematics import quaternion_to_euler
 from quadmrac_offboard.mavlink.codec import Frame, thrust_body
 from sim_bridge import telemetry as tm
 from sim_bridge.inner_loops import (
@@ -143,15 +144,12 @@ class Autopilot:
         self.armed_at_s = 0.0
         self.used_mah = 0.0
         self.terminated = False
-        self.home_set = False
         self.intervals: dict[int, int] = {}
         self.next_due: dict[int, int] = {}
-        for mid, name in STREAM_RATE_FIELDS.items():
-            self._set_rate(mid, float(getattr(self.v, name)))
-        for mid, hz in FIXED_STREAMS.items():
-            self._set_rate(mid, hz)
+        for mid in (*STREAM_RATE_FIELDS, *FIXED_STREAMS):
+            self._set_rate(mid, self._default_rate(mid))
         self.params = self._make_params()
-        self._emit_due(force_first=True)
+        self._emit_due()
 
     # ------------------------------------------------------------------ clock and state
     @property
@@ -306,19 +304,26 @@ class Autopilot:
         self._event("crash", "Simulation diverged: vehicle lost", SEV_CRITICAL)
         self.plant.reset(PREFLIGHT_STREAM)
 
-    def _emit_due(self, force_first: bool = False) -> None:
-        due = [
-            m
-            for m in tm.EMIT_ORDER
-            if self.intervals.get(m) and self.next_due.get(m, 0) <= self.steps
-        ]
-        if self.intervals.get(tm.HEARTBEAT) and self.next_due.get(tm.HEARTBEAT, 0) <= self.steps:
-            self._heartbeat()
-            self.next_due[tm.HEARTBEAT] = self._next_slot(tm.HEARTBEAT)
-        for mid in due:
-            self.outbox.append(self.make_message(mid))
-            self.next_due[mid] = self._next_slot(mid)
-        del force_first
+    def _emit_due(self) -> None:
+        """Queue every stream due at this instant: the heartbeat first, then EMIT_ORDER."""
+        for mid in (tm.HEARTBEAT, *tm.EMIT_ORDER):
+            if self.intervals.get(mid) and self.next_due.get(mid, 0) <= self.steps:
+                self.outbox.append(self.make_message(mid))
+                self.next_due[mid] = self._next_slot(mid)
+
+    def _default_rate(self, mid: int) -> float:
+        """The configured (or fixed) rate of a stream in Hz; 0 for on-request messages."""
+        if mid in STREAM_RATE_FIELDS:
+            return float(getattr(self.v, STREAM_RATE_FIELDS[mid]))
+        return FIXED_STREAMS.get(mid, 0.0)
+
+    def _last_thrust_n(self) -> float:
+        """Thrust (N) of the last offboard setpoint: values[0] for actuator set-points
+        ([F, τx, τy, τz]), values[3] for attitude and rates ([.., .., .., F])."""
+        sp = self.offboard_sp
+        if sp.kind == SP_OFF:
+            return 0.0
+        return float(sp.values[0] if sp.kind == SP_ACTUATOR else sp.values[3])
 
     def _next_slot(self, mid: int) -> int:
         """The next instant of a stream on its own grid (multiples of its interval since
@@ -326,14 +331,20 @@ class Autopilot:
         n = self.intervals[mid]
         return (self.steps // n + 1) * n
 
-    def _heartbeat(self) -> None:
+    def _heartbeat_msg(self) -> Any:
         status = 4 if self.armed else 3  # MAV_STATE_ACTIVE / STANDBY
         if self.terminated:
-            status = 6
-        self.outbox.append(tm.heartbeat(self.mav, self.base_mode(), self.custom_mode(), status))
+            status = 6  # MAV_STATE_EMERGENCY
+        return tm.heartbeat(self.mav, self.base_mode(), self.custom_mode(), status)
+
+    def _heartbeat(self) -> None:
+        """An extra heartbeat now (a mode or arming change is announced at once)."""
+        self.outbox.append(self._heartbeat_msg())
 
     def make_message(self, mid: int) -> Any:
         """One telemetry message of id ``mid`` for the present instant."""
+        if mid == tm.HEARTBEAT:
+            return self._heartbeat_msg()
         meas = self.plant.measurement()
         if mid == tm.ATTITUDE:
             return tm.attitude(self.mav, self.t_ms(), meas)
@@ -364,9 +375,6 @@ class Autopilot:
             )
         if mid == tm.HOME_POSITION:
             return self._home_position()
-        if mid == tm.HEARTBEAT:
-            status = 4 if self.armed else 3
-            return tm.heartbeat(self.mav, self.base_mode(), self.custom_mode(), status)
         raise KeyError(mid)
 
     def landed_state(self) -> int:
@@ -412,8 +420,7 @@ class Autopilot:
         z, vz = float(x[6]), float(x[7])
         if self.armed:
             if z > 0.15:
-                if not self.took_off:
-                    self.took_off = True
+                self.took_off = True
                 self.landed = False
                 self.landed_for_s = 0.0
             elif z < 0.05 and abs(vz) < 0.3:
@@ -443,18 +450,17 @@ class Autopilot:
             self.mode = (AUTO, SUB_LOITER)
             if act == 6:
                 self.terminated = True
-            self._disarm("Failsafe: " + name, force=True)
+            self._disarm("Failsafe: " + name)
         else:
             self.mode = mode
         self._heartbeat()
 
-    def _disarm(self, why: str, force: bool = False) -> None:
+    def _disarm(self, why: str) -> None:
         if not self.armed:
             return
         self.armed = False
         self._event("disarmed", why, SEV_INFO)
         self._heartbeat()
-        del force
 
     def _arm(self) -> None:
         self.armed = True
@@ -523,15 +529,14 @@ class Autopilot:
         mask = int(m.type_mask)
         q = [float(v) for v in m.q]
         rates = [float(m.body_roll_rate), float(m.body_pitch_rate), float(m.body_yaw_rate)]
-        last = self.offboard_sp.values
         if mask & 32:  # THRUST_BODY_SET: the extension pymavlink's common.xml lacks
             tb = thrust_body(f)
             if not _finite(*tb):
                 self.rejects["non-finite setpoint"] += 1
                 return
             thrust = -tb[2]
-        elif mask & 64:
-            thrust = float(last[3]) / self.v.thrust_max_n if self.offboard_sp.kind > SP_OFF else 0.0
+        elif mask & 64:  # keep the thrust of the last setpoint, whatever its kind
+            thrust = self._last_thrust_n() / self.v.thrust_max_n
         else:
             thrust = float(m.thrust)
         if not _finite(thrust, *rates, *(q if not mask & 128 else [])):
@@ -546,7 +551,7 @@ class Autopilot:
             if not 0.9 < n < 1.1:
                 self.rejects["attitude quaternion not unit"] += 1
                 return
-            phi, th, psi = tm.quaternion_to_euler(*(v / n for v in q))
+            phi, th, psi = quaternion_to_euler(*(v / n for v in q))
             self._setpoint(SP_ATTITUDE, np.array([phi, th, psi, f_n]))
             return
         if any(abs(r) > 50.0 for r in rates):
@@ -696,12 +701,8 @@ class Autopilot:
         if mid not in STREAM_RATE_FIELDS and mid not in FIXED_STREAMS and mid != tm.HOME_POSITION:
             self._ack(f, 511, MAV_RESULT_DENIED)
             return
-        if us == 0:  # default rate
-            hz = (
-                float(getattr(self.v, STREAM_RATE_FIELDS[mid]))
-                if mid in STREAM_RATE_FIELDS
-                else FIXED_STREAMS.get(mid, 0.0)
-            )
+        if us == 0:
+            hz = self._default_rate(mid)
         elif us < 0:
             hz = 0.0
         else:

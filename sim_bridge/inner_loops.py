@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.kinematics import body_to_euler_rates
 from sim_bridge.dynamics import X_PHI, X_PHI_D, X_Z, X_Z_D
 from sim_bridge.stepping import advance
 
@@ -47,23 +48,6 @@ def _wrap(a: float) -> float:
 @njit(cache=True)
 def _clip(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else (hi if v > hi else v)
-
-
-@njit(cache=True)
-def body_to_euler_rates(phi: float, theta: float, p: float, q: float, r: float) -> tuple:  # type: ignore[type-arg]
-    """(φ̇, θ̇, ψ̇) from body rates (p, q, r) at attitude (φ, θ)."""
-    sp, cp = math.sin(phi), math.cos(phi)
-    ct = max(math.cos(theta), 1e-3)
-    tt = math.sin(theta) / ct
-    return (p + q * sp * tt + r * cp * tt, q * cp - r * sp, (q * sp + r * cp) / ct)
-
-
-@njit(cache=True)
-def euler_to_body_rates(phi: float, theta: float, dphi: float, dth: float, dpsi: float) -> tuple:  # type: ignore[type-arg]
-    """(p, q, r) from Euler-angle rates at attitude (φ, θ)."""
-    sp, cp = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
-    return (dphi - dpsi * st, dth * cp + dpsi * sp * ct, -dth * sp + dpsi * cp * ct)
 
 
 @njit(cache=True)
@@ -147,31 +131,20 @@ def fly(
     noise: np.ndarray,
 ) -> int:
     """n physics steps under a set-point kind; u (in/out) is what the motors last got.
-    Returns the new step index, or -1 if the state became non-finite."""
-    if kind in (SP_ACTUATOR, SP_OFF):
+    Direct kinds (off, actuator) set u once; the others re-run the inner loops every
+    ``inner_every`` physics steps. Returns the new step index, or -1 if the state became
+    non-finite."""
+    direct = kind in (SP_ACTUATOR, SP_OFF)
+    if direct:
         inner_u(kind, sp, x, il, ist, dt * inner_every, u)
-        return advance(
-            pl,
-            x,
-            u,
-            n,
-            k,
-            dt,
-            work,
-            rng,
-            zeta_std,
-            zeta_max,
-            zeta_hold,
-            sens_std,
-            sens_hold,
-            zeta,
-            noise,
-        )
     done = 0
     while done < n:
-        m = min(inner_every - (k % inner_every), n - done)
-        if k % inner_every == 0:
-            inner_u(kind, sp, x, il, ist, dt * inner_every, u)
+        if direct:
+            m = n - done
+        else:
+            m = min(inner_every - (k % inner_every), n - done)
+            if k % inner_every == 0:
+                inner_u(kind, sp, x, il, ist, dt * inner_every, u)
         k = advance(
             pl,
             x,

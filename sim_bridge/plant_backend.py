@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig, PlantConfig
+from quadmrac_offboard.config import ExperimentConfig, InitialConfig, PlantConfig
 from sim_bridge import rng as rng_mod
 from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import (
@@ -105,6 +105,26 @@ def plant_from_config(p: PlantConfig) -> np.ndarray:
     )
 
 
+def noise_stds(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Standard deviations of ζ (6: angle and rate row per axis) and of the sensor noise
+    (8, in measurement order)."""
+    pz, s = cfg.perturbation, cfg.sensor
+    zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
+    sens_std = np.array([s.angle_std_rad, s.rate_std_rad_s] * 3 + [s.z_std_m, s.vz_std_mps])
+    return zeta_std, sens_std
+
+
+def initial_state(ini: InitialConfig, pl: np.ndarray) -> np.ndarray:
+    """The plant state at t = 0 of a flight or batch run."""
+    x0 = np.zeros(N_X)
+    x0[0], x0[2], x0[4] = ini.attitude_rad
+    x0[1], x0[3], x0[5] = ini.rates_rad_s
+    x0[6], x0[7] = ini.z_m, ini.vz_mps
+    if ini.hover_rotors:
+        x0[X_W : X_W + 4] = hover_rotor_speed(pl)
+    return x0
+
+
 def inner_loop_vector(cfg: ExperimentConfig, lam: np.ndarray) -> np.ndarray:
     """Inner-loop parameters from the vehicle config and the control effectiveness Λ."""
     v = cfg.vehicle
@@ -139,21 +159,11 @@ class PaperPlant:
         self.il = inner_loop_vector(cfg, control_effectiveness(self.pl))
         self.ist = np.zeros(N_IS)
         self.inner_every = steps_of(cfg.vehicle.inner_period_s, self.dt)
-        pz, s = cfg.perturbation, cfg.sensor
-        self.zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
-        self.zeta_max = pz.zeta_max
-        self.zeta_hold = steps_of(pz.hold_s, self.dt)
-        self.sens_std = np.array(
-            [s.angle_std_rad, s.rate_std_rad_s] * 3 + [s.z_std_m, s.vz_std_mps]
-        )
-        self.sens_hold = steps_of(s.hold_s, self.dt)
-        self.x0 = np.zeros(N_X)
-        ini = cfg.initial
-        self.x0[0], self.x0[2], self.x0[4] = ini.attitude_rad
-        self.x0[1], self.x0[3], self.x0[5] = ini.rates_rad_s
-        self.x0[6], self.x0[7] = ini.z_m, ini.vz_mps
-        if ini.hover_rotors:
-            self.x0[X_W : X_W + 4] = hover_rotor_speed(self.pl)
+        self.zeta_std, self.sens_std = noise_stds(cfg)
+        self.zeta_max = cfg.perturbation.zeta_max
+        self.zeta_hold = steps_of(cfg.perturbation.hold_s, self.dt)
+        self.sens_hold = steps_of(cfg.sensor.hold_s, self.dt)
+        self.x0 = initial_state(cfg.initial, self.pl)
         self.x = self.x0.copy()
         self.u = np.zeros(4)
         self.work = np.zeros((6, N_X))
@@ -161,7 +171,6 @@ class PaperPlant:
         self.noise = np.zeros(8)
         self._meas = np.zeros(8)
         self.k = 0
-        self.rng = rng_mod.new_state(cfg.run.seed, PREFLIGHT_STREAM)
         self._sp = np.zeros(N_SP)
         self.reset(PREFLIGHT_STREAM)
 

@@ -100,8 +100,6 @@ class SimServer:
         self._last_advance = time.monotonic()
         self._done = asyncio.Event()
         self._wake = asyncio.Event()
-        self.send_times: list[float] = []  # wall times of ATTITUDE sends (jitter bench)
-        self.record_send_times = False
         self._held: list[Any] = []
 
     # ------------------------------------------------------------------ wire
@@ -110,8 +108,7 @@ class SimServer:
         self.stats.rx_datagrams += 1
         if self.tlog is not None:
             self.tlog.write(data)
-        if addr not in self.peers:
-            self.stats.peers.add(addr)
+        self.stats.peers.add(addr)
         self.peers[addr] = now
         if not self.heard_client:
             self.heard_client = True
@@ -160,8 +157,6 @@ class SimServer:
                 self.tlog.write(raw)
             for a in targets:
                 self.endpoint.send(raw, a)
-            if self.record_send_times and m.get_msgId() == 30:
-                self.send_times.append(time.perf_counter())
 
     def _advance(self, n: int) -> None:
         self.ap.advance(n)

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_bridge.inner_loops import euler_to_body_rates
+from quadmrac_offboard.kinematics import euler_to_body_rates, euler_to_quaternion
 
 # MAVLink stream ids this vehicle can send periodically.
 HEARTBEAT = 0
@@ -46,27 +46,6 @@ PREARM_CHECK = 0x10000000
 
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles -> (w, x, y, z)."""
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
-
-
-def quaternion_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    phi = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    s = max(-1.0, min(1.0, 2 * (w * y - z * x)))
-    theta = math.asin(s)
-    psi = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return (phi, theta, psi)
 
 
 def body_rates(m: np.ndarray) -> tuple[float, float, float]:

@@ -210,7 +210,7 @@ def test_attitude_setpoint_tilts_through_the_inner_loops(ap: Autopilot, gcs: Cli
     stream(ap, gcs, 1.2)
     command(ap, gcs, 176, 1, OFFBOARD)
     command(ap, gcs, 400, 1)
-    from sim_bridge.telemetry import euler_to_quaternion
+    from quadmrac_offboard.kinematics import euler_to_quaternion
 
     q = list(euler_to_quaternion(0.1, -0.05, 0.2))
     for _ in range(500):  # 2 s
@@ -228,3 +228,17 @@ def test_attitude_setpoint_tilts_through_the_inner_loops(ap: Autopilot, gcs: Cli
         )
         ap.advance(PERIOD)
     assert ap.plant.truth()[5] == pytest.approx(0.5, rel=0.1)
+
+
+def test_ignore_thrust_keeps_the_last_thrust_of_any_setpoint_kind(
+    ap: Autopilot, gcs: Client
+) -> None:
+    ap.handle(
+        gcs.frame(
+            gcs.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0.0, 0.0, 0.9, 0.5, 0, 0, 0, 0])
+        )
+    )  # thrust 0.5, yaw torque 0.9
+    ap.handle(
+        gcs.frame(gcs.mav.set_attitude_target_encode(0, 1, 1, 7 | 64, [1, 0, 0, 0], 0, 0, 0, 0.0))
+    )  # bit 6: keep the thrust
+    assert ap.offboard_sp.values[3] == pytest.approx(0.5 * ap.v.thrust_max_n)

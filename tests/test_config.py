@@ -86,3 +86,10 @@ def test_cli_reports_config_error_without_traceback(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "reference.xi" in proc.stderr and "bad.toml" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_unbuilt_output_mode_is_refused_with_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+    from quadmrac_offboard.cli import main
+
+    assert main(["fly", "--output", "rates", "--connect", "udpin:127.0.0.1:14599", "--quiet"]) == 2
+    assert "offboard.output = 'rates' is not built yet" in capsys.readouterr().err

@@ -86,6 +86,27 @@ def command_at(cp: np.ndarray, t: float, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def accumulate_sample(
+    metrics: np.ndarray, diag: np.ndarray, theta_ideal: np.ndarray, ez: float, past_sup: bool
+) -> None:
+    """One sample of the tables' norms into the metrics vector: Σ‖e‖², ΣΘ̃², the altitude
+    error, and the sup norms once ``past_sup``. The online controller accumulates its
+    flight with this same function, so a flight and a batch run are scored alike."""
+    metrics[MT_N] += 1.0
+    for i in range(3):
+        en = diag[i * N_DA + D_ENORM]
+        th = diag[i * N_DA + D_THETA] - theta_ideal[i]
+        metrics[MT_SUM_E2 + i] += en * en
+        metrics[MT_SUM_TH2 + i] += th * th
+        if past_sup:
+            if en > metrics[MT_SUP_E + i]:
+                metrics[MT_SUP_E + i] = en
+            if abs(th) > metrics[MT_SUP_TH + i]:
+                metrics[MT_SUP_TH + i] = abs(th)
+    metrics[MT_ALT_SUM_E2] += ez * ez
+
+
+@njit(cache=True)
 def run_kernel(
     pl: np.ndarray,
     axp: np.ndarray,
@@ -141,19 +162,7 @@ def run_kernel(
                 if abs(th) > metrics[MT_MAX_THETA_ABS + i]:
                     metrics[MT_MAX_THETA_ABS + i] = abs(th)
         if k % metric_every == 0:
-            metrics[MT_N] += 1.0
-            for i in range(3):
-                en = diag[i * N_DA + D_ENORM]
-                th = diag[i * N_DA + D_THETA] - theta_ideal[i]
-                metrics[MT_SUM_E2 + i] += en * en
-                metrics[MT_SUM_TH2 + i] += th * th
-                if k >= sup_start:
-                    if en > metrics[MT_SUP_E + i]:
-                        metrics[MT_SUP_E + i] = en
-                    if abs(th) > metrics[MT_SUP_TH + i]:
-                        metrics[MT_SUP_TH + i] = abs(th)
-            ez = r4[3] - x[X_Z]
-            metrics[MT_ALT_SUM_E2] += ez * ez
+            accumulate_sample(metrics, diag, theta_ideal, r4[3] - x[X_Z], k >= sup_start)
         if record_every > 0 and k % record_every == 0:
             j = k // record_every
             if j < n_rec:

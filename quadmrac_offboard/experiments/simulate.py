@@ -43,8 +43,7 @@ from quadmrac_offboard.experiments.kernel import (
     run_many,
 )
 from sim_bridge import rng as rng_mod
-from sim_bridge.dynamics import N_X, X_W, hover_rotor_speed
-from sim_bridge.plant_backend import plant_from_config
+from sim_bridge.plant_backend import initial_state, noise_stds, plant_from_config
 
 
 @dataclass(frozen=True)
@@ -103,18 +102,9 @@ def prepare(cfg: ExperimentConfig) -> RunInputs:
     pl = plant_of(cfg)
     ctrl = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
     cp = command_matrix(cfg)
-    pz = cfg.perturbation
-    zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
-    s = cfg.sensor
-    sens_std = np.array([s.angle_std_rad, s.rate_std_rad_s] * 3 + [s.z_std_m, s.vz_std_mps])
-    x0 = np.zeros(N_X)
-    ini = cfg.initial
-    x0[0], x0[2], x0[4] = ini.attitude_rad
-    x0[1], x0[3], x0[5] = ini.rates_rad_s
-    x0[6] = ini.z_m
-    x0[7] = ini.vz_mps
-    if ini.hover_rotors:
-        x0[X_W : X_W + 4] = hover_rotor_speed(pl)
+    pz, s = cfg.perturbation, cfg.sensor
+    zeta_std, sens_std = noise_stds(cfg)
+    x0 = initial_state(cfg.initial, pl)
     ctrl_every = _steps(cfg.run.control_period_s, dt, "run.control_period_s")
     metric_every = _steps(cfg.metrics.sample_period_s, dt, "metrics.sample_period_s")
     if metric_every % ctrl_every:

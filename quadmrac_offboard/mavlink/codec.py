@@ -158,7 +158,6 @@ class MavCodec:
     ) -> None:
         self.sysid = sysid
         self.compid = compid
-        self._rx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.signing = signing
         self.require_signed = require_signed

@@ -76,16 +76,9 @@ class FlyApp:
         s = self.session
         for f in self.codec.feed(data):
             self.rx += 1
-            if self.vehicle is None or (s.target is None and f.msg.get_type() == "HEARTBEAT"):
-                self.vehicle = addr
             out = s.on_frame(f, time.monotonic())
-            if (
-                out
-                and s.target is not None
-                and addr != self.vehicle
-                and (f.sysid, f.compid) == s.target
-            ):
-                self.vehicle = addr  # the vehicle moved (PX4 restarts on a new port)
+            if s.target is not None and (f.sysid, f.compid) == s.target:
+                self.vehicle = addr  # reply where the vehicle speaks from (it may move)
             self._send(out)
             if out and f.msgid == 30 and s.phase == Phase.FLY:
                 self.latencies.append(time.perf_counter() - t_in)

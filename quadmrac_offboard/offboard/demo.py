@@ -14,16 +14,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.config import PACKAGE_DATA, load_config
+from quadmrac_offboard.config import bundled_config_path, load_config
 from quadmrac_offboard.control.layout import AXES
 from quadmrac_offboard.errors import QuadmracError
 
 METRICS = ("e_rms", "e_sup", "e_norm_discrete")
-
-
-def default_demo_config() -> Path:
-    repo = Path(__file__).resolve().parents[2] / "configs" / "demo.toml"
-    return repo if repo.exists() else PACKAGE_DATA / "demo.toml"
 
 
 def free_udp_port() -> int:
@@ -89,7 +84,7 @@ def print_table(summary: dict[str, Any]) -> None:
 def run_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg_path = Path(args.config) if args.config else default_demo_config()
+    cfg_path = Path(args.config) if args.config else bundled_config_path("demo.toml")
     cfg = load_config(cfg_path)  # fails here, with the field and file, before any process
     duration = args.duration if args.duration is not None else cfg.run.duration_s
     sim_port, ctl_port = free_udp_port(), free_udp_port()

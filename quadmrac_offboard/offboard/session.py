@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -24,11 +24,14 @@ from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.control.build import axis_bounds, build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, D_ENORM, D_THETA, D_XM0, N_DA, U_F
-from quadmrac_offboard.experiments.kernel import command_at
-from quadmrac_offboard.experiments.simulate import command_matrix
+from quadmrac_offboard.errors import QuadmracError
+from quadmrac_offboard.experiments.kernel import MT_N, N_MT, accumulate_sample, command_at
+from quadmrac_offboard.experiments.simulate import command_matrix, metrics_from_vector
+from quadmrac_offboard.kinematics import euler_to_quaternion
 from quadmrac_offboard.mavlink.codec import Frame
 from quadmrac_offboard.offboard import signals
 
+BUILT_OUTPUTS = ("actuator", "attitude")
 OFFBOARD_MAIN = 6
 AUTO_MAIN, LAND_SUB = 4, 6
 MAV_RESULT_ACCEPTED = 0
@@ -60,21 +63,17 @@ class PendingCommand:
     tries: int = 1
 
 
-@dataclass
-class Metrics:
-    n: int = 0
-    sum_e2: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    sup_e: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    sum_th2: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    sum_ez2: float = 0.0
-
-
 class FlightSession:
     """One flight of the MRAC over MAVLink; see the module docstring."""
 
     def __init__(self, cfg: ExperimentConfig, duration_s: float | None = None) -> None:
         self.cfg = cfg
         self.o = cfg.offboard
+        if self.o.output not in BUILT_OUTPUTS:
+            raise QuadmracError(
+                f"offboard.output = {self.o.output!r} is not built yet (its matching "
+                f"conditions are not derived); use one of {list(BUILT_OUTPUTS)}"
+            )
         self.duration_s = cfg.run.duration_s if duration_s is None else duration_s
         self.mav = mavlink.MAVLink(None, srcSystem=self.o.sysid, srcComponent=self.o.compid)
         vectors = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
@@ -101,16 +100,13 @@ class FlightSession:
         self.link_lost_since: float | None = None
         self.lost_s = 0.0
         self.losses = 0
-        self.vehicle_mode: tuple[int, int] = (0, 0)
         self.vehicle_armed = False
         self.last_setpoint: Any = None
-        self.metrics = Metrics()
+        self.metrics = np.zeros(N_MT)  # the batch kernel's accumulators (kernel.MT_*)
         self.trace: list[list[float]] = []
-        self.samples = 0
         self.dt_rejected = 0
         self.meas_rejected = 0
         self.other_vehicles: set[int] = set()
-        self.u_last = np.zeros(4)
         self.rest_sum = np.zeros(8)  # pre-arm measurements, averaged for the initial state
         self.rest_n = 0
         self.z_end: float | None = None
@@ -166,12 +162,11 @@ class FlightSession:
         if self.o.output == "actuator":
             c = signals.actuator_controls(u, v.torque_max, v.thrust_max_n)
             return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, c)
-        if self.o.output == "attitude":
-            xm = [float(self.ctrl.diag[i * N_DA + D_XM0]) for i in range(3)]
-            q = signals.quaternion(xm[0], xm[1], xm[2])
-            thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
-            return self.mav.set_attitude_target_encode(t_ms, ts, tc, 7, q, 0.0, 0.0, 0.0, thrust)
-        raise NotImplementedError(f"output {self.o.output!r} is not built yet (see docs)")
+        # attitude (the only other output __init__ accepts): reference attitude + thrust
+        xm = [float(self.ctrl.diag[i * N_DA + D_XM0]) for i in range(3)]
+        q = list(euler_to_quaternion(xm[0], xm[1], xm[2]))
+        thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
+        return self.mav.set_attitude_target_encode(t_ms, ts, tc, 7, q, 0.0, 0.0, 0.0, thrust)
 
     # ------------------------------------------------------------------ input
     def on_frame(self, f: Frame, wall: float) -> list[Any]:
@@ -238,7 +233,7 @@ class FlightSession:
             elif not armed:
                 self._event("disarmed", "vehicle disarmed in flight")
                 self._set_phase(Phase.END)
-        self.vehicle_mode, self.vehicle_armed = mode, armed
+        self.vehicle_armed = armed
 
     def _on_ack(self, m: Any, out: list[Any]) -> None:
         p = self.pending
@@ -364,7 +359,6 @@ class FlightSession:
             return
         command_at(self.cp, t, self.r4)
         u = self.ctrl.step(meas, self.r4, dt)
-        self.u_last[:] = u
         sp = self.setpoint_from(u, round(self.vt * 1000))
         self.last_setpoint = sp
         out.append(sp)
@@ -372,20 +366,13 @@ class FlightSession:
 
     def _account(self, t: float, meas: np.ndarray, u: np.ndarray) -> None:
         d = self.ctrl.diag
-        mt = self.metrics
-        mt.n += 1
-        en = np.array([d[i * N_DA + D_ENORM] for i in range(3)])
-        th = np.array([d[i * N_DA + D_THETA] for i in range(3)])
-        mt.sum_e2 += en * en
-        mt.sum_th2 += (th - self.theta_ideal) ** 2
-        if t >= self.cfg.metrics.sup_after_s - 1e-9:
-            np.maximum(mt.sup_e, en, out=mt.sup_e)
-        ez = self.r4[3] - meas[6]
-        mt.sum_ez2 += ez * ez
-        self.samples += 1
+        past_sup = t >= self.cfg.metrics.sup_after_s - 1e-9
+        accumulate_sample(self.metrics, d, self.theta_ideal, self.r4[3] - meas[6], past_sup)
+        en = [float(d[i * N_DA + D_ENORM]) for i in range(3)]
+        th = [float(d[i * N_DA + D_THETA]) for i in range(3)]
         row = [t, *meas.tolist(), *self.r4.tolist(), *u.tolist()]
-        row += [float(d[i * N_DA + D_XM0]) for i in range(3)] + th.tolist() + en.tolist()
-        row.append(1.0 if self.link_lost_since is not None else 0.0)
+        row += [float(d[i * N_DA + D_XM0]) for i in range(3)] + th + en
+        row.append(1.0 if self.frozen else 0.0)
         self.trace.append(row)
 
     def _end_flight(self, out: list[Any]) -> None:
@@ -431,18 +418,22 @@ class FlightSession:
     def frozen(self) -> bool:
         return self.link_lost_since is not None
 
+    @property
+    def samples(self) -> int:
+        return int(self.metrics[MT_N])
+
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
-        mt = self.metrics
-        n = max(mt.n, 1)
+        norms = metrics_from_vector(self.metrics, self.theta_ideal, self.cfg.run.control_period_s)
         axes = {}
         for i, ax in enumerate(AXES):
             b = self.bounds[ax]
+            a = norms.axes[ax]
             axes[ax] = {
-                "e_rms": math.sqrt(mt.sum_e2[i] / n),
-                "e_norm_discrete": math.sqrt(mt.sum_e2[i]),
-                "e_sup": float(mt.sup_e[i]),
-                "theta_err_norm_discrete": math.sqrt(mt.sum_th2[i]),
+                "e_rms": a.e_rms,
+                "e_norm_discrete": a.e_norm_discrete,
+                "e_sup": a.e_sup,
+                "theta_err_norm_discrete": a.theta_err_norm_discrete,
                 "theta_hat_final": float(self.ctrl.state[6 + i]),
                 "theta_ideal": float(self.theta_ideal[i]),
                 "c1": b.c1,
@@ -454,7 +445,7 @@ class FlightSession:
             "output": self.o.output,
             "axes": axes,
             "altitude": {
-                "e_rms": math.sqrt(mt.sum_ez2 / n),
+                "e_rms": norms.altitude_e_rms,
                 "final_m": self.z_up if self.z_end is None else self.z_end,
             },
             "samples": self.samples,

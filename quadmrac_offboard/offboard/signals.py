@@ -12,24 +12,13 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.control.layout import N_MEAS, U_F, U_TX, U_TY, U_TZ
-
-
-def euler_rates(
-    phi: float, theta: float, p: float, q: float, r: float
-) -> tuple[float, float, float]:
-    """(φ̇, θ̇, ψ̇) from body rates at attitude (φ, θ)."""
-    sp, cp = math.sin(phi), math.cos(phi)
-    ct = math.cos(theta)
-    if abs(ct) < 1e-3:
-        ct = math.copysign(1e-3, ct)
-    tt = math.sin(theta) / ct
-    return (p + q * sp * tt + r * cp * tt, q * cp - r * sp, (q * sp + r * cp) / ct)
+from quadmrac_offboard.kinematics import body_to_euler_rates
 
 
 def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
     """[φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż] from an ATTITUDE message and the altitude (z up)."""
     phi, theta, psi = float(att.roll), float(att.pitch), float(att.yaw)
-    dphi, dth, dpsi = euler_rates(
+    dphi, dth, dpsi = body_to_euler_rates(
         phi,
         theta,
         float(att.rollspeed),
@@ -55,18 +44,6 @@ def actuator_controls(
     f = float(u[U_F]) / thrust_max
     out[3] = min(1.0, max(0.0, f)) if math.isfinite(f) else 0.0
     return out
-
-
-def quaternion(phi: float, theta: float, psi: float) -> list[float]:
-    cr, sr = math.cos(phi / 2), math.sin(phi / 2)
-    cp, sp = math.cos(theta / 2), math.sin(theta / 2)
-    cy, sy = math.cos(psi / 2), math.sin(psi / 2)
-    return [
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ]
 
 
 def normalised_thrust(f_n: float, thrust_max: float) -> float:
