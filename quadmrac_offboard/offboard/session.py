@@ -175,7 +175,7 @@ class FlightSession:
         m = f.msg
         t = m.get_type()
         if t == "HEARTBEAT":
-            self._on_heartbeat(f, out)
+            self._on_heartbeat(f, wall, out)
             return out
         if self.target is None or (f.sysid, f.compid) != self.target:
             other = self.target is not None and f.sysid != self.target[0]
@@ -201,7 +201,7 @@ class FlightSession:
             self._on_attitude(m, wall, out)
         return out
 
-    def _on_heartbeat(self, f: Frame, out: list[Any]) -> None:
+    def _on_heartbeat(self, f: Frame, wall: float, out: list[Any]) -> None:
         m = f.msg
         if m.autopilot == 8 or m.type in (6, 18):  # not an autopilot: GCS or companion
             return
@@ -212,6 +212,7 @@ class FlightSession:
             self.target = (f.sysid, f.compid)
             self._event("vehicle", f"vehicle {f.sysid}/{f.compid} found (autopilot {m.autopilot})")
             out.append(self._heartbeat())
+            self.last_hb_wall = wall  # the wall-clock fallback waits a full second
             period_us = self.cfg.run.control_period_s * 1e6
             for mid in (30, 32):  # ATTITUDE, LOCAL_POSITION_NED at the control rate
                 out.append(self._command_msg(CMD_INTERVAL, [mid, period_us, 0, 0, 0, 0, 0]))
