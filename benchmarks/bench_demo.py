@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 def main() -> None:
-    walls, p50, p99 = [], [], []
+    walls, p50, p99, speed = [], [], [], []
     for _ in range(3):
         out = Path(tempfile.mkdtemp())
         t = time.perf_counter()
@@ -38,9 +38,14 @@ def main() -> None:
         s = json.loads((out / "summary.json").read_text())
         p50.append(s["latency_us"]["p50"])
         p99.append(s["latency_us"]["p99"])
+        speed.append(s["speed_vs_real_time"])
     print(
         "demo wall (50 s flight, lockstep, incl. process start): "
         f"median {statistics.median(walls):.2f} s"
+    )
+    print(
+        "lockstep flight only (first to last control step): "
+        f"median {statistics.median(speed):.1f}x real time"
     )
     print(
         f"controller latency ATTITUDE -> setpoint: p50 {statistics.median(p50):.0f} us, "

@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from quadmrac_offboard.errors import QuadmracError
 
@@ -51,6 +52,27 @@ def _calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _signing(args: argparse.Namespace) -> dict[str, Any]:
+    """--signing-key / --require-signing as the codec's keyword arguments."""
+    from quadmrac_offboard.mavlink.codec import Signing, signing_key
+
+    if args.signing_key is None:
+        if args.require_signing:
+            raise QuadmracError("--require-signing needs --signing-key")
+        return {}
+    key = signing_key(args.signing_key)
+    return {"signing": Signing(key), "require_signed": bool(args.require_signing)}
+
+
+def _add_signing(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--signing-key",
+        default=None,
+        help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)",
+    )
+    p.add_argument("--require-signing", action="store_true", help="drop unsigned frames (counted)")
+
+
 def _sim(args: argparse.Namespace) -> int:
     import asyncio
     import json
@@ -71,6 +93,7 @@ def _sim(args: argparse.Namespace) -> int:
             backend=args.backend,
             tlog=args.tlog,
             duration_s=args.duration,
+            **_signing(args),
         )
     except ValueError as exc:
         raise QuadmracError(str(exc)) from None
@@ -117,6 +140,7 @@ def _fly(args: argparse.Namespace) -> int:
             tlog=args.tlog,
             duration_s=args.duration,
             progress=not args.quiet,
+            **_signing(args),
         )
     except ValueError as exc:
         raise QuadmracError(str(exc)) from None
@@ -167,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=None, help="stop after S simulated seconds")
     s.add_argument("--report", default=None, help="write the end-of-run report (JSON) here")
     s.add_argument("--quiet", action="store_true", help="do not print the report")
+    _add_signing(s)
     s.set_defaults(func=_sim)
     f = sub.add_parser("fly", help="the MRAC offboard controller over MAVLink")
     f.add_argument(
@@ -182,11 +207,15 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--summary", default=None, help="write summary.json here")
     f.add_argument("--trace", default=None, help="write the per-sample trace (CSV) here")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_signing(f)
     f.set_defaults(func=_fly)
     d = sub.add_parser("demo", help="simulator + controller on loopback: the paper's scenario")
     d.add_argument("--out", default="demo_out", help="output directory")
     d.add_argument("--config", default=None, help="experiment TOML (default: configs/demo.toml)")
     d.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
+    d.add_argument(
+        "--backend", default="paper", choices=("paper", "jsbsim"), help="the vehicle's plant"
+    )
     d.add_argument("--duration", type=float, default=None, help="flight seconds")
     d.add_argument("--no-compare", action="store_true", help="skip the batch-run comparison")
     d.add_argument("--quiet", action="store_true", help="no progress bar")

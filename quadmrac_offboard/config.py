@@ -244,10 +244,33 @@ class OffboardConfig:
     compid: int = param(191, doc="our component id (MAV_COMP_ID_ONBOARD_COMPUTER)", ge=1, le=255)
     target_sysid: int = param(0, doc="vehicle to fly (0: the first autopilot heard)", ge=0, le=255)
     output: Literal["actuator", "rates", "attitude"] = param("actuator", doc="setpoint kind")
-    rate_loop_tau_s: float = param(
-        0.05, unit="s", doc="rates output: time constant τ of the autopilot's rate loop", gt=0
+    rate_loop_tau_s: tuple[float, ...] = param(
+        (0.05, 0.05, 0.1),
+        unit="s",
+        doc="rates output: time constant τ of the autopilot's closed rate loop per axis "
+        "(1 / MC_*RATE_P of the simulated PX4: 20, 20, 10)",
+        length=3,
+        gt=0,
+    )
+    rate_limit_rad_s: tuple[float, ...] = param(
+        (3.84, 3.84, 3.49),
+        unit="rad/s",
+        doc="rates output: largest commanded rate per axis (PX4's MC_*RATE_MAX 220/220/200 °/s)",
+        length=3,
+        gt=0,
     )
     telemetry_timeout_s: float = param(0.2, unit="s", doc="watchdog timeout", gt=0)
+    connect_timeout_s: float = param(
+        30.0, unit="s", doc="give up when no autopilot heartbeat arrives in this long", gt=0
+    )
+    busy_poll_s: float = param(
+        0.0,
+        unit="s",
+        doc="after each datagram, poll the socket this long for the next one instead of "
+        "sleeping (a lockstep vehicle answers within it; costs CPU: 0 against a real PX4)",
+        ge=0,
+        le=0.01,
+    )
     loss_policy: Literal["hold_last", "level_hover", "stop"] = param(
         "hold_last", doc="what to send while telemetry is lost"
     )

@@ -86,6 +86,7 @@ FIXED_STREAMS = {
     tm.SYS_STATUS: 1.0,
     tm.EXTENDED_SYS_STATE: 1.0,
     tm.BATTERY_STATUS: 1.0,
+    tm.HOME_POSITION: 0.5,  # as PX4's default streams: a late subscriber still gets home
 }
 MAX_RATE_HZ = 1000.0
 STREAM_GAP_S = 0.5  # a gap longer than this breaks the "≥ 2 Hz" setpoint stream
@@ -247,7 +248,10 @@ class Autopilot:
             "SIM_JZ": "jz_kgm2",
         }
         if name in physical:
-            self.plant.set_physical(physical[name], value)
+            try:
+                self.plant.set_physical(physical[name], value)
+            except ValueError as exc:  # a backend whose physics cannot change in flight
+                self._statustext(SEV_WARNING, str(exc)[:50])
 
     def _param_value(self, name: str) -> Any:
         p = self.params.get(name)
@@ -784,6 +788,13 @@ class Autopilot:
         if m.tc1 == 0:
             self.outbox.append(self.mav.timesync_encode(self.t_us() * 1000, m.ts1))
 
+    def _on_ping(self, f: Frame) -> None:
+        # PX4 answers a broadcast ping (MAVSDK measures link latency with them) and
+        # ignores the replies addressed to others.
+        m = f.msg
+        if m.target_system == 0 and m.target_component == 0:
+            self.outbox.append(self.mav.ping_encode(m.time_usec, m.seq, f.sysid, f.compid))
+
     def _on_mission_request_list(self, f: Frame) -> None:
         if self._for_us(f, f.msg.target_system, f.msg.target_component):
             self.outbox.append(self.mav.mission_count_encode(f.sysid, f.compid, 0, 0))
@@ -792,25 +803,13 @@ class Autopilot:
         # No MAVFTP here: NAK(FileNotFound) makes MAVProxy fall back to PARAM_REQUEST_LIST.
         req = bytes(f.msg.payload)
         seq = req[0] | (req[1] << 8) if len(req) > 1 else 0
-        nak = (
-            bytes(
-                [
-                    (seq + 1) & 0xFF,
-                    ((seq + 1) >> 8) & 0xFF,
-                    0,
-                    129,
-                    1,
-                    req[3] if len(req) > 3 else 0,
-                    0,
-                    0,
-                ]
-            )
-            + bytes([10])
-            + bytes(242)
-        )
-        self.outbox.append(
-            self.mav.file_transfer_protocol_encode(0, f.sysid, f.compid, list(nak[:251]))
-        )
+        # Header: seq u16, session, opcode (129 NAK), size, req_opcode, burst_complete,
+        # padding, offset u32; then data[0] = error code 10 (FileNotFound).
+        session = req[2] if len(req) > 2 else 0
+        req_opcode = req[3] if len(req) > 3 else 0
+        head = bytes([(seq + 1) & 0xFF, ((seq + 1) >> 8) & 0xFF, session, 129, 1, req_opcode])
+        nak = head + bytes(6) + bytes([10]) + bytes(251 - 13)
+        self.outbox.append(self.mav.file_transfer_protocol_encode(0, f.sysid, f.compid, list(nak)))
 
     def _on_request_data_stream(self, f: Frame) -> None:
         pass  # PX4 ignores this ArduPilot-era request; rates come from SET_MESSAGE_INTERVAL

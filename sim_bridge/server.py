@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.mavlink.codec import MavCodec, Signing
 from quadmrac_offboard.mavlink.tlog import TlogWriter
 from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import Autopilot
@@ -29,6 +30,8 @@ from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
 
 SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
 PEER_EXPIRY_S = 10.0
+LOCKSTEP_BUSY_POLL_S = 0.002  # lockstep: poll this long for the next setpoint (udp.py)
+DATAGRAM_MAX = 1400  # bytes of frames per datagram: under the Ethernet MTU, as PX4 keeps it
 
 
 @dataclass
@@ -38,6 +41,7 @@ class ServerStats:
     tx_frames: int = 0
     advances: int = 0
     idle_advances: int = 0
+    tx_datagrams: int = 0
     late_ticks: int = 0
     clock_slips: int = 0
     peers: set[Addr] = field(default_factory=set)
@@ -47,7 +51,9 @@ def make_plant(cfg: ExperimentConfig, backend: str) -> PlantBackend:
     if backend == "paper":
         return PaperPlant(cfg)
     if backend == "jsbsim":
-        raise ValueError("--backend jsbsim: the JSBSim quadrotor backend is not built yet")
+        from sim_bridge.jsbsim_plant import JsbsimPlant
+
+        return JsbsimPlant(cfg)
     raise ValueError(f"--backend: unknown plant backend {backend!r} (paper, jsbsim)")
 
 
@@ -78,6 +84,8 @@ class SimServer:
         tlog: str | Path | None = None,
         duration_s: float | None = None,
         tick_s: float = 0.001,
+        signing: Signing | None = None,
+        require_signed: bool = False,
     ) -> None:
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"--clock: expected realtime or lockstep, got {clock!r}")
@@ -85,7 +93,9 @@ class SimServer:
         self.plant = make_plant(cfg, backend)
         warm_up(self.plant)
         self.ap = Autopilot(cfg, self.plant)
-        self.codec = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+        self.codec = MavCodec(
+            cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
+        )
         self.bind = bind
         self.remote = remote
         self.clock = clock
@@ -107,7 +117,7 @@ class SimServer:
         now = time.monotonic()
         self.stats.rx_datagrams += 1
         if self.tlog is not None:
-            self.tlog.write(data)
+            self.tlog.write_datagram(data)
         self.stats.peers.add(addr)
         self.peers[addr] = now
         if not self.heard_client:
@@ -145,18 +155,30 @@ class SimServer:
         return out
 
     def flush(self) -> None:
-        """Pack and send everything the autopilot queued, to every partner."""
+        """Pack everything the autopilot queued and send it to every partner, several frames
+        to a datagram as PX4 does (it fills a network buffer per loop): one system call and
+        one wake-up of the client per instant instead of one per message."""
         if not self.ap.outbox:
             return
         targets = self._targets()
         msgs, self.ap.outbox = self.ap.outbox, []
+        batch = bytearray()
         for m in msgs:
             raw = self.codec.pack(m)
             self.stats.tx_frames += 1
             if self.tlog is not None:
                 self.tlog.write(raw)
-            for a in targets:
-                self.endpoint.send(raw, a)
+            if len(batch) + len(raw) > DATAGRAM_MAX:
+                self._send(bytes(batch), targets)
+                batch.clear()
+            batch += raw
+        if batch:
+            self._send(bytes(batch), targets)
+
+    def _send(self, data: bytes, targets: list[Addr]) -> None:
+        self.stats.tx_datagrams += 1
+        for a in targets:
+            self.endpoint.send(data, a)
 
     def _advance(self, n: int) -> None:
         self.ap.advance(n)
@@ -181,8 +203,16 @@ class SimServer:
             delay = target - time.perf_counter()
             if delay > 0.0015:
                 await asyncio.sleep(delay - 0.0012)
+                delay = target - time.perf_counter()
+            # epoll sleeps in whole milliseconds, so the last stretch is a nanosleep (the
+            # loop would only drain the socket at the tick anyway: a setpoint takes effect
+            # at the next tick either way) and the last 100 µs a spin. Sleeping instead of
+            # spinning the whole millisecond leaves the CPU to the client on 2 cores, and
+            # the scheduler favours a task that wakes from sleep: less jitter.
+            if delay > 0.0002:
+                time.sleep(delay - 0.0001)  # noqa: ASYNC251 - deliberate, see above
             while time.perf_counter() < target:
-                time.sleep(0)  # noqa: ASYNC251 - spin the last ms (epoll sleeps in whole ms), GIL released
+                pass
             behind = time.perf_counter() - target
             if behind > tick:
                 self.stats.late_ticks += 1
@@ -211,7 +241,12 @@ class SimServer:
                 self._advance(self.period_steps)
 
     async def run(self) -> dict[str, Any]:
+        # Everything built so far (modules, compiled kernels, the plant) lives for the whole
+        # run: keep it out of the collector's full passes, which would pause the clock.
+        gc.freeze()
         await self.endpoint.open(self.bind, self._on_datagram)
+        if self.clock == "lockstep":
+            self.endpoint.set_busy_poll(LOCKSTEP_BUSY_POLL_S)
         if self.clock == "lockstep":
             # Only the heartbeat until someone answers: the t = 0 telemetry waits for the
             # first client, so what a client receives does not depend on when it started.
@@ -248,6 +283,7 @@ class SimServer:
             "rx_datagrams": self.stats.rx_datagrams,
             "rx_frames": self.stats.rx_frames,
             "tx_frames": self.stats.tx_frames,
+            "tx_datagrams": self.stats.tx_datagrams,
             "advances": self.stats.advances,
             "idle_advances": self.stats.idle_advances,
             "late_ticks": self.stats.late_ticks,

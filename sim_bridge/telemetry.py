@@ -39,8 +39,9 @@ EMIT_ORDER = (
     HOME_POSITION,
 )
 
-# SYS_STATUS sensor bits: gyro, accel, mag, baro, AHRS, motor outputs, pre-arm check.
-SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | 0x200000 | 0x8000
+# SYS_STATUS sensor bits: gyro, accel, mag, baro, AHRS, motor outputs, geofence (healthy:
+# no fence is set; without the bit MAVProxy announces a "fence breach"), pre-arm check.
+SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | 0x200000 | 0x8000 | 0x100000
 PREARM_CHECK = 0x10000000
 
 

@@ -88,8 +88,27 @@ def test_cli_reports_config_error_without_traceback(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stderr
 
 
-def test_unbuilt_output_mode_is_refused_with_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
+def test_unknown_output_mode_is_refused_with_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from quadmrac_offboard.cli import main
 
-    assert main(["fly", "--output", "rates", "--connect", "udpin:127.0.0.1:14599", "--quiet"]) == 2
-    assert "offboard.output = 'rates' is not built yet" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[offboard]\noutput = "torque"\n')
+    assert main(["fly", "--config", str(bad), "--connect", "udpin:127.0.0.1:14599"]) == 2
+    err = capsys.readouterr().err
+    assert "offboard.output" in err and "bad.toml" in err
+
+
+def test_no_vehicle_fails_cleanly_after_the_connect_timeout(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from quadmrac_offboard.cli import main
+    from quadmrac_offboard.offboard.demo import free_udp_port
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[offboard]\nconnect_timeout_s = 1.0\n")
+    port = free_udp_port()
+    rc = main(["fly", "--config", str(cfg), "--connect", f"udpin:127.0.0.1:{port}", "--quiet"])
+    assert rc == 1
+    assert "no autopilot heartbeat in 1 s" in capsys.readouterr().err

@@ -60,9 +60,38 @@ def test_demo_agrees_with_batch_and_is_deterministic(tmp_path: Path) -> None:
 
     assert main(["demo", "--out", str(b), "--duration", "6", "--quiet", "--no-compare"]) == 0
     ma, mb = messages(a / "controller.tlog"), messages(b / "controller.tlog")
+    sa_ev = json.loads((a / "summary.json").read_text())["events"]
+    sb_ev = json.loads((b / "summary.json").read_text())["events"]
     # The first frames differ only by how many boot heartbeats the vehicle repeated before
     # the controller was up; from the controller's first setpoint on, all must be equal.
     start_a = next(i for i, m in enumerate(ma) if m[0] == "SET_ACTUATOR_CONTROL_TARGET")
     start_b = next(i for i, m in enumerate(mb) if m[0] == "SET_ACTUATOR_CONTROL_TARGET")
     assert len(ma) - start_a > 3000
-    assert ma[start_a:] == mb[start_b:]
+    sa, sb = ma[start_a:], mb[start_b:]
+    if sa != sb:  # say where and what, not just that they differ
+        i = next((k for k, (x, y) in enumerate(zip(sa, sb, strict=False)) if x != y), None)
+        i = min(len(sa), len(sb)) if i is None else i
+        ctx_a = [t for t, _ in sa[max(0, i - 3) : i + 3]]
+        ctx_b = [t for t, _ in sb[max(0, i - 3) : i + 3]]
+        raise AssertionError(
+            f"sequences differ at {i} of {len(sa)}/{len(sb)}: {ctx_a} vs {ctx_b}; "
+            f"a: {sa[i] if i < len(sa) else None}; b: {sb[i] if i < len(sb) else None}; "
+            f"events a {sa_ev}, b {sb_ev}"
+        )
+
+
+def test_demo_on_jsbsim_f450_stays_bounded(tmp_path: Path) -> None:
+    """The same controller against JSBSim's F450 (another mass, inertia, motors): the MRAC
+    must keep it flying and bounded. Tracking is much worse than on the paper's plant
+    (e_rms about 0.1 rad, docs/performance.md), so the bounds only say "did not diverge":
+    errors below 0.6 rad (6 × the 0.1 rad command) and Θ̂ below 10 (|Θ| ≤ 0.05 here)."""
+    out = tmp_path / "j"
+    rc = main(["demo", "--backend", "jsbsim", "--out", str(out), "--duration", "8", "--quiet"])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["backend"] == "jsbsim" and "agreement" not in s and s["samples"] == 2000
+    for ax in ("roll", "pitch", "yaw"):
+        a = s["axes"][ax]
+        assert a["e_sup"] < 0.6 and abs(a["theta_hat_final"]) < 10.0, (ax, a)
+    assert abs(s["altitude"]["final_m"] - 1.0) < 0.5
+    assert not s["vehicle"]["rejected"], s["vehicle"]["rejected"]

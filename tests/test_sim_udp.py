@@ -3,11 +3,8 @@ datagrams thrown at it must be counted and dropped while it keeps obeying."""
 
 from __future__ import annotations
 
-import json
 import random
 import struct
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -17,33 +14,14 @@ import pytest
 from pymavlink import mavutil
 
 from quadmrac_offboard.mavlink.codec import HEADER_V2, MavCodec, frame_crc
-from quadmrac_offboard.offboard.demo import free_udp_port
+from tests.sim_process import SimProcess
 
 
-class Sim:
+class Sim(SimProcess):
+    """The vehicle process with a pymavlink connection on its client port."""
+
     def __init__(self, tmp: Path) -> None:
-        self.port, self.client_port = free_udp_port(), free_udp_port()
-        self.report_path = tmp / "report.json"
-        self.tlog = tmp / "vehicle.tlog"
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "quadmrac_offboard.cli",
-                "sim",
-                "--bind",
-                f"127.0.0.1:{self.port}",
-                "--remote",
-                f"127.0.0.1:{self.client_port}",
-                "--tlog",
-                str(self.tlog),
-                "--report",
-                str(self.report_path),
-                "--quiet",
-            ],
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        super().__init__(tmp)
         self.conn: Any = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{self.client_port}", source_system=255, source_component=190
         )
@@ -77,11 +55,9 @@ class Sim:
         raise AssertionError("the vehicle never answered after the fuzz")
 
     def stop(self) -> dict[str, Any]:
-        self.proc.terminate()
-        _, err = self.proc.communicate(timeout=20)
-        assert self.proc.returncode == 0, err
+        rep = super().stop()
         self.conn.close()
-        return dict(json.loads(self.report_path.read_text()))
+        return rep
 
 
 @pytest.fixture
@@ -90,8 +66,7 @@ def sim(tmp_path: Path) -> Iterator[Sim]:
     try:
         yield s
     finally:
-        if s.proc.poll() is None:
-            s.proc.kill()
+        s.kill()
 
 
 def stream_for(sim: Sim, seconds: float, thrust: float) -> None:

@@ -111,17 +111,44 @@ def axis_vector(
     return v
 
 
+def rate_loop_plant(tau: float) -> tuple[np.ndarray, float]:
+    """A and Λ of one axis seen through an autopilot's closed rate loop of time constant τ:
+    ẋ1 = x2, ẋ2 = (u - x2)/τ + ΘΦ, u the commanded rate (docs/architecture.md derives the
+    matching gains Kx = [-τωn², 1 - 2ξωnτ], Kr = τωn² from A + BΛKxᵀ = Am, BΛKr = Bm)."""
+    return np.array([[0.0, 1.0], [0.0, -1.0 / tau]]), 1.0 / tau
+
+
 def build_controller(
-    plant: PlantConfig, reference: ReferenceConfig, mrac: MracConfig, altitude: AltitudeConfig
+    plant: PlantConfig,
+    reference: ReferenceConfig,
+    mrac: MracConfig,
+    altitude: AltitudeConfig,
+    rate_loop_tau: tuple[float, ...] | None = None,
+    rate_limit: tuple[float, ...] | None = None,
 ) -> ControllerVectors:
-    """Design every axis by the matching conditions and pack the step's parameters."""
-    lam = nominal_lambda(plant)
-    designs = tuple(
-        design_axis(
-            float(lam[i]), reference.xi, reference.omega_n_sq, (mrac.q_diag[0], mrac.q_diag[1])
+    """Design every axis by the matching conditions and pack the step's parameters.
+
+    By default each axis is the paper's double integrator driven by a torque. With
+    ``rate_loop_tau`` (the ``rates`` output) each axis is the autopilot's closed rate loop
+    driven by a rate command, limited to ``rate_limit``; its ideal Θ is taken as 0, the
+    rate loop rejecting the coupling terms the paper's Θ stands for."""
+    q = (mrac.q_diag[0], mrac.q_diag[1])
+    if rate_loop_tau is None:
+        lam = nominal_lambda(plant)
+        designs = tuple(
+            design_axis(float(lam[i]), reference.xi, reference.omega_n_sq, q) for i in range(3)
         )
-        for i in range(3)
-    )
+        u_limit = mrac.u_limit
+        theta_ideal = nominal_theta(plant)
+    else:
+        if rate_limit is None:
+            raise ValueError("rate_loop_tau needs rate_limit")
+        axes = [rate_loop_plant(t) for t in rate_loop_tau]
+        designs = tuple(
+            design_axis(lam_i, reference.xi, reference.omega_n_sq, q, a=a_i) for a_i, lam_i in axes
+        )
+        u_limit = rate_limit
+        theta_ideal = np.zeros(3)
     axp = np.stack(
         [
             axis_vector(
@@ -133,7 +160,7 @@ def build_controller(
                 mrac.deadzone_delta,
                 mrac.theta_max,
                 mrac.projection_eps,
-                mrac.u_limit[i],
+                u_limit[i],
             )
             for i in range(3)
         ]
@@ -154,7 +181,7 @@ def build_controller(
         alt=alt,
         theta0=np.asarray(mrac.theta0, dtype=float),
         designs=(designs[0], designs[1], designs[2]),
-        theta_ideal=nominal_theta(plant),
+        theta_ideal=theta_ideal,
     )
 
 

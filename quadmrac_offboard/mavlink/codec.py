@@ -145,6 +145,20 @@ class Signing:
         return None
 
 
+def signing_key(text: str) -> bytes:
+    """A 32-byte key from 64 hex digits, or else from a passphrase by SHA-256 (MAVProxy's
+    ``signing setup PASSPHRASE`` derives its key the same way, so the two interoperate)."""
+    t = text.strip()
+    if not t:
+        raise ValueError("--signing-key: empty key")
+    if len(t) == 64:
+        try:
+            return bytes.fromhex(t)
+        except ValueError:
+            pass
+    return hashlib.sha256(t.encode()).digest()
+
+
 class MavCodec:
     """One end of a MAVLink link: decode what arrives, pack what goes out."""
 
@@ -238,28 +252,22 @@ class MavCodec:
 
 def _unpack(buf: bytearray, msgid: int, hl: int, mlen: int, signed: bool, crc: int) -> Any:
     """pymavlink's ``MAVLink.decode`` minus its second CRC pass and its signature check
-    (both done above), so each frame is checksummed once."""
-    cls = mavlink.mavlink_map[msgid]
-    size = cls.unpacker.size
+    (both done above), so each frame is checksummed once; the per-class field plan is
+    worked out once (this runs for every frame of a 250 Hz stream)."""
+    plan = _PLANS.get(msgid)
+    if plan is None:
+        plan = _PLANS[msgid] = _plan(mavlink.mavlink_map[msgid])
+    cls, size, flat_order, groups, str_idx = plan
     mbuf = bytes(buf[hl : hl + mlen])
     if len(mbuf) < size:
         mbuf = mbuf.ljust(size, b"\0")  # MAVLink 2 truncates trailing zeros
     t = cls.unpacker.unpack(mbuf[:size])
-    order, lengths = cls.orders, cls.lengths
-    if sum(lengths) == len(lengths):
-        fields: list[Any] = [t[order[i]] for i in range(len(t))]
+    if flat_order is not None:
+        fields: list[Any] = [t[i] for i in flat_order]
     else:
-        fields = []
-        offsets = _offsets(cls)
-        for o in order:
-            n = lengths[o]
-            v = t[offsets[o]]
-            fields.append(
-                v if n == 1 or isinstance(v, bytes) else list(t[offsets[o] : offsets[o] + n])
-            )
-    for i, v in enumerate(fields):
-        if isinstance(v, bytes):
-            fields[i] = v.rstrip(b"\0")
+        fields = [t[o] if n == 1 else list(t[o : o + n]) for o, n in groups]
+    for i in str_idx:
+        fields[i] = fields[i].rstrip(b"\0")
     m = cls(*fields)
     m._signed = signed
     if signed:
@@ -272,6 +280,20 @@ def _unpack(buf: bytearray, msgid: int, hl: int, mlen: int, signed: bool, crc: i
     else:
         m._header = mavlink.MAVLink_header(msgid, 0, 0, mlen, buf[2], buf[3], buf[4])
     return m
+
+
+_PLANS: dict[int, tuple[Any, int, list[int] | None, list[tuple[int, int]], list[int]]] = {}
+
+
+def _plan(cls: Any) -> tuple[Any, int, list[int] | None, list[tuple[int, int]], list[int]]:
+    """(class, payload size, field order when there are no arrays, (offset, length) per
+    field in constructor order otherwise, indices of char[] fields)."""
+    order, lengths = cls.orders, cls.lengths
+    offsets = _offsets(cls)
+    flat = [order[i] for i in range(len(order))] if sum(lengths) == len(lengths) else None
+    groups = [(offsets[o], lengths[o]) for o in order]  # char[N] is one struct item
+    str_idx = [i for i in range(len(order)) if cls.fieldtypes[i] == "char"]  # ctor order
+    return cls, cls.unpacker.size, flat, groups, str_idx
 
 
 _OFFSETS: dict[int, list[int]] = {}

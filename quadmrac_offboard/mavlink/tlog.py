@@ -7,8 +7,11 @@ from __future__ import annotations
 import os
 import struct
 import time
+from collections import Counter
 from pathlib import Path
 from typing import BinaryIO
+
+from quadmrac_offboard.mavlink.codec import split_frames
 
 _TS = struct.Struct(">Q")
 
@@ -28,6 +31,15 @@ class TlogWriter:
         ts = int(time.time() * 1e6) if t_us is None else t_us
         self._fh.write(_TS.pack(ts) + data)  # unbuffered: one write() per record
         self.records += 1
+
+    def write_datagram(self, data: bytes, t_us: int | None = None) -> None:
+        """One record per frame, as tlog readers expect: they parse one frame after each
+        timestamp. Bytes that are not frame-shaped (junk, a truncated tail) are left out:
+        a record of them desynchronises pymavlink's reader for the rest of the file. The
+        receiver counts them in its report instead. A frame with a bad CRC is kept."""
+        ts = int(time.time() * 1e6) if t_us is None else t_us
+        for start, end in split_frames(data, Counter()):
+            self.write(data[start:end], ts)
 
     def close(self) -> None:
         if self._fh is not None:

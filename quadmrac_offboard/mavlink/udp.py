@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import socket
+import time
 from collections.abc import Callable
 
 Addr = tuple[str, int]
+CHAIN_S = 0.005  # longest stretch of busy polling before the event loop runs again
 RCVBUF = 4 * 1024 * 1024  # the default buffer holds a few hundred small datagrams
 
 
@@ -22,12 +24,36 @@ class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, on_datagram: Callable[[bytes, Addr], None]) -> None:
         self.on_datagram = on_datagram
         self.errors = 0
+        self.sock: socket.socket | None = None
+        self.busy_poll_s = 0.0
+        self.polled = 0
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
         self.on_datagram(data, (addr[0], addr[1]))
+        if self.busy_poll_s > 0.0 and self.sock is not None:
+            self._busy_poll()
 
-    def error_received(self, exc: Exception) -> None:
-        self.errors += 1  # ICMP port unreachable when a peer is gone: keep serving
+    def _busy_poll(self) -> None:
+        """Wait for the peer's answer by polling the socket instead of going back to sleep
+        in epoll: a lockstep exchange is a ping-pong, and waking a sleeping process costs
+        more than the work of a step. Each datagram taken restarts the wait; after
+        CHAIN_S in all, control goes back to the event loop so its timers still run."""
+        assert self.sock is not None
+        start = time.perf_counter()
+        end = start + self.busy_poll_s
+        while True:
+            now = time.perf_counter()
+            if now >= end or now - start > CHAIN_S:
+                return
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except BlockingIOError:
+                continue
+            except OSError:
+                return
+            self.polled += 1
+            self.on_datagram(data, (addr[0], addr[1]))
+            end = time.perf_counter() + self.busy_poll_s
 
 
 class UdpEndpoint:
@@ -48,8 +74,14 @@ class UdpEndpoint:
         tr, pr = await loop.create_datagram_endpoint(lambda: _Protocol(on_datagram), sock=sock)
         self.transport = tr
         self.protocol = pr
+        pr.sock = sock
         name = sock.getsockname()
         self.local = (name[0], name[1])
+
+    def set_busy_poll(self, seconds: float) -> None:
+        """After each datagram, poll up to ``seconds`` for the next one (0: never)."""
+        if self.protocol is not None:
+            self.protocol.busy_poll_s = seconds
 
     def send(self, data: bytes, addr: Addr) -> None:
         if self.transport is not None and not self.transport.is_closing():

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.mavlink.codec import MavCodec, Signing
 from quadmrac_offboard.mavlink.tlog import TlogWriter
 from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint, parse_hostport
 from quadmrac_offboard.offboard.session import TRACE_COLUMNS, FlightSession, Phase
@@ -41,11 +41,15 @@ class FlyApp:
         duration_s: float | None = None,
         progress: bool = True,
         wall_timeout_s: float = 600.0,
+        signing: Signing | None = None,
+        require_signed: bool = False,
     ) -> None:
         self.cfg = cfg
         self.mode, self.addr = parse_url(connect)
         self.session = FlightSession(cfg, duration_s)
-        self.codec = MavCodec(cfg.offboard.sysid, cfg.offboard.compid)
+        self.codec = MavCodec(
+            cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
+        )
         self.tlog = TlogWriter(tlog) if tlog else None
         self.tlog_path = str(tlog) if tlog else None
         self.endpoint = UdpEndpoint()
@@ -58,6 +62,8 @@ class FlyApp:
         self._done = asyncio.Event()
         self._bar: Any = None
         self._bar_t = 0.0
+        self._fly_t0: float | None = None  # wall time of the first and last flight step
+        self._fly_t1 = 0.0
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
@@ -72,7 +78,7 @@ class FlyApp:
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
         t_in = time.perf_counter()
         if self.tlog is not None:
-            self.tlog.write(data)
+            self.tlog.write_datagram(data)
         s = self.session
         for f in self.codec.feed(data):
             self.rx += 1
@@ -82,6 +88,9 @@ class FlyApp:
             self._send(out)
             if out and f.msgid == 30 and s.phase == Phase.FLY:
                 self.latencies.append(time.perf_counter() - t_in)
+                if self._fly_t0 is None:
+                    self._fly_t0 = t_in
+                self._fly_t1 = time.perf_counter()
         if s.phase in (Phase.DONE, Phase.FAILED):
             self._done.set()
         self._tick_bar()
@@ -105,6 +114,8 @@ class FlyApp:
             await asyncio.sleep(0.01)
             now = time.monotonic()
             self._send(self.session.on_tick(now))
+            if self.session.phase in (Phase.DONE, Phase.FAILED):
+                self._done.set()
             if now - t_start > self.wall_timeout_s:
                 self.session._fail(f"wall-clock timeout of {self.wall_timeout_s:g} s")
                 self._done.set()
@@ -122,6 +133,7 @@ class FlyApp:
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s {postfix}",
             )
         await self.endpoint.open(bind, self._on_datagram)
+        self.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
         if self.mode == "udpout":
             self._send([self.session._heartbeat()])  # a udpout partner waits to hear us
         task = asyncio.create_task(self._ticker())
@@ -153,6 +165,9 @@ class FlyApp:
             "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)),
         }
+        wall = self._fly_t1 - self._fly_t0 if self._fly_t0 is not None else 0.0
+        doc["flight_wall_s"] = wall
+        doc["speed_vs_real_time"] = s.flight_time() / wall if wall > 0 else 0.0
         doc["failsafes"] = [
             e for e in s.events if e["kind"] in ("left_offboard", "link_lost", "vehicle")
         ]

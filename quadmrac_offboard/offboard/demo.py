@@ -99,6 +99,8 @@ def run_demo(args: argparse.Namespace) -> int:
         f"127.0.0.1:{ctl_port}",
         "--clock",
         clock,
+        "--backend",
+        args.backend,
         "--config",
         str(cfg_path),
         "--tlog",
@@ -141,6 +143,7 @@ def run_demo(args: argparse.Namespace) -> int:
         )
     summary = json.loads(summary_path.read_text())
     summary["clock"] = clock
+    summary["backend"] = args.backend
     summary["wall_s"] = wall
     summary["tlogs"] = [str(vehicle_tlog), str(ctl_tlog)]
     rep_path = out / "vehicle_report.json"
@@ -150,7 +153,9 @@ def run_demo(args: argparse.Namespace) -> int:
             e for e in rep.get("events", []) if e["kind"] == "offboard_lost"
         ]
         summary["vehicle"] = {k: rep[k] for k in ("rx_frames", "tx_frames", "rejected", "events")}
-    if not args.no_compare and clock == "lockstep" and summary.get("samples"):
+    # The batch simulation is of the paper's plant: only that backend has a twin to agree with.
+    comparable = clock == "lockstep" and args.backend == "paper"
+    if not args.no_compare and comparable and summary.get("samples"):
         summary["agreement"] = compare_with_batch(cfg_path, summary, duration)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     from quadmrac_offboard.offboard.plots import demo_plots

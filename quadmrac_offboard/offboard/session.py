@@ -31,7 +31,8 @@ from quadmrac_offboard.kinematics import euler_to_quaternion
 from quadmrac_offboard.mavlink.codec import Frame
 from quadmrac_offboard.offboard import signals
 
-BUILT_OUTPUTS = ("actuator", "attitude")
+BUILT_OUTPUTS = ("actuator", "rates", "attitude")
+RATES_MASK = 128  # SET_ATTITUDE_TARGET: ignore the attitude; body rates and thrust used
 OFFBOARD_MAIN = 6
 AUTO_MAIN, LAND_SUB = 4, 6
 MAV_RESULT_ACCEPTED = 0
@@ -76,7 +77,15 @@ class FlightSession:
             )
         self.duration_s = cfg.run.duration_s if duration_s is None else duration_s
         self.mav = mavlink.MAVLink(None, srcSystem=self.o.sysid, srcComponent=self.o.compid)
-        vectors = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
+        rates = self.o.output == "rates"
+        vectors = build_controller(
+            cfg.plant,
+            cfg.reference,
+            cfg.mrac,
+            cfg.altitude,
+            rate_loop_tau=self.o.rate_loop_tau_s if rates else None,
+            rate_limit=self.o.rate_limit_rad_s if rates else None,
+        )
         self.ctrl = MracController(vectors)
         self._warm_up()
         self.bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
@@ -110,6 +119,8 @@ class FlightSession:
         self.rest_sum = np.zeros(8)  # pre-arm measurements, averaged for the initial state
         self.rest_n = 0
         self.z_end: float | None = None
+        self.last_meas = np.zeros(8)  # attitude the rates output converts its command at
+        self.first_tick_wall: float | None = None
 
     def _warm_up(self) -> None:
         """Load the compiled step now: its first call costs up to seconds, which a lockstep
@@ -150,6 +161,10 @@ class FlightSession:
             return self.mav.set_actuator_control_target_encode(
                 0, 0, self.target[0], self.target[1], [0.0] * 8
             )
+        if self.o.output == "rates":
+            return self.mav.set_attitude_target_encode(
+                0, self.target[0], self.target[1], RATES_MASK, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0
+            )
         return self.mav.set_attitude_target_encode(
             0, self.target[0], self.target[1], 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
         )
@@ -162,10 +177,19 @@ class FlightSession:
         if self.o.output == "actuator":
             c = signals.actuator_controls(u, v.torque_max, v.thrust_max_n)
             return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, c)
+        thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
+        if self.o.output == "rates":
+            # u holds Euler-angle rate commands; PX4 takes body rates.
+            m = self.last_meas
+            wp, wq, wr = signals.body_rate_command(
+                u, float(m[0]), float(m[2]), self.o.rate_limit_rad_s
+            )
+            return self.mav.set_attitude_target_encode(
+                t_ms, ts, tc, RATES_MASK, [1.0, 0.0, 0.0, 0.0], wp, wq, wr, thrust
+            )
         # attitude (the only other output __init__ accepts): reference attitude + thrust
         xm = [float(self.ctrl.diag[i * N_DA + D_XM0]) for i in range(3)]
         q = list(euler_to_quaternion(xm[0], xm[1], xm[2]))
-        thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
         return self.mav.set_attitude_target_encode(t_ms, ts, tc, 7, q, 0.0, 0.0, 0.0, thrust)
 
     # ------------------------------------------------------------------ input
@@ -360,6 +384,7 @@ class FlightSession:
             return
         command_at(self.cp, t, self.r4)
         u = self.ctrl.step(meas, self.r4, dt)
+        self.last_meas = meas
         sp = self.setpoint_from(u, round(self.vt * 1000))
         self.last_setpoint = sp
         out.append(sp)
@@ -388,8 +413,20 @@ class FlightSession:
 
     # ------------------------------------------------------------------ wall clock
     def on_tick(self, wall: float) -> list[Any]:
-        """Heartbeat without telemetry, and the telemetry watchdog."""
+        """Heartbeat without telemetry, the telemetry watchdog, and giving up on a vehicle
+        that never appears."""
         out: list[Any] = []
+        if self.first_tick_wall is None:
+            self.first_tick_wall = wall
+        if (
+            self.phase == Phase.WAIT_VEHICLE
+            and wall - self.first_tick_wall > self.o.connect_timeout_s
+        ):
+            self._fail(
+                f"no autopilot heartbeat in {self.o.connect_timeout_s:g} s "
+                "(is the vehicle sending to this address? offboard.connect_timeout_s)"
+            )
+            return out
         if (
             self.target is not None
             and wall - self.last_hb_wall >= 1.0
@@ -411,8 +448,18 @@ class FlightSession:
             if pol == "hold_last" and self.last_setpoint is not None:
                 out.append(self.last_setpoint)
             elif pol == "level_hover" and self.target is not None:
-                u = np.array([self.cfg.plant.mass_kg * self.cfg.plant.g_mps2, 0.0, 0.0, 0.0])
-                out.append(self.setpoint_from(u, int(self.vt * 1000)))
+                f = self.cfg.plant.mass_kg * self.cfg.plant.g_mps2
+                if self.o.output == "actuator":
+                    u = np.array([f, 0.0, 0.0, 0.0])
+                    out.append(self.setpoint_from(u, int(self.vt * 1000)))
+                else:  # rates or attitude: ask the autopilot for a level attitude
+                    thrust = signals.normalised_thrust(f, self.cfg.vehicle.thrust_max_n)
+                    ts, tc = self.target
+                    out.append(
+                        self.mav.set_attitude_target_encode(
+                            int(self.vt * 1000), ts, tc, 7, [1.0, 0, 0, 0], 0, 0, 0, thrust
+                        )
+                    )
         return out
 
     @property

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.control.layout import N_MEAS, U_F, U_TX, U_TY, U_TZ
-from quadmrac_offboard.kinematics import body_to_euler_rates
+from quadmrac_offboard.kinematics import body_to_euler_rates, euler_to_body_rates
 
 
 def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
@@ -49,3 +49,18 @@ def actuator_controls(
 def normalised_thrust(f_n: float, thrust_max: float) -> float:
     v = f_n / thrust_max
     return min(1.0, max(0.0, v)) if math.isfinite(v) else 0.0
+
+
+def body_rate_command(
+    u: np.ndarray, phi: float, theta: float, limit: tuple[float, ...]
+) -> tuple[float, float, float]:
+    """The rates output's Euler-rate commands (u[τx..τz] slots) -> body rates (p, q, r) at
+    the measured attitude, each within ±limit; never NaN (a NaN rate becomes 0)."""
+    e = [float(u[k]) for k in (U_TX, U_TY, U_TZ)]
+    e = [v if math.isfinite(v) else 0.0 for v in e]
+    p, q, r = euler_to_body_rates(phi, theta, e[0], e[1], e[2])
+    out = []
+    for v, lim in zip((p, q, r), limit, strict=True):
+        v = float(v)
+        out.append(min(lim, max(-lim, v)) if math.isfinite(v) else 0.0)
+    return out[0], out[1], out[2]

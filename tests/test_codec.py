@@ -1,0 +1,47 @@
+"""Our MAVLink decoding (one CRC pass, cached field plans) gives exactly what pymavlink's
+own decoder gives, for every message of the common dialect, with random field values."""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mav
+
+from quadmrac_offboard.mavlink.codec import MavCodec
+
+
+def random_args(cls: Any, rnd: random.Random) -> list[Any]:
+    args: list[Any] = []
+    for i, _name in enumerate(cls.fieldnames):
+        t, n = cls.fieldtypes[i], cls.array_lengths[cls.orders[i]]  # lengths: wire order
+
+        def one(t: str = t) -> Any:
+            if t in ("float", "double"):
+                return rnd.uniform(-10, 10)
+            bits = int("".join(c for c in t if c.isdigit()) or 8)
+            return rnd.randrange(0, 2 ** (bits - 1))
+
+        if t == "char":
+            args.append(bytes(rnd.choice(b"abcxyz") for _ in range(max(1, min(n or 1, 5)))))
+        elif n:
+            args.append([one() for _ in range(n)])
+        else:
+            args.append(one())
+    return args
+
+
+def test_decode_matches_pymavlink_for_every_message() -> None:
+    rnd = random.Random(1)
+    tx, rx, ref = MavCodec(1, 1), MavCodec(2, 2), mav.MAVLink(None)
+    checked = set()
+    for mid, cls in mav.mavlink_map.items():
+        for _ in range(3):
+            raw = tx.pack(cls(*random_args(cls, rnd)))
+            frames = rx.feed(raw)
+            assert len(frames) == 1, (cls.msgname, dict(rx.rejects))
+            ours, theirs = frames[0].msg, ref.decode(bytearray(raw))
+            assert repr(ours.to_dict()) == repr(theirs.to_dict()), cls.msgname
+            assert (ours.get_srcSystem(), ours.get_seq()) == (1, theirs.get_seq())
+            checked.add(mid)
+    assert len(checked) == len(mav.mavlink_map)
