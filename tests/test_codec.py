@@ -45,3 +45,15 @@ def test_decode_matches_pymavlink_for_every_message() -> None:
             assert (ours.get_srcSystem(), ours.get_seq()) == (1, theirs.get_seq())
             checked.add(mid)
     assert len(checked) == len(mav.mavlink_map)
+
+
+def test_pack_is_byte_identical_to_pymavlink() -> None:
+    rnd = random.Random(2)
+    ours, ref = MavCodec(7, 9), mav.MAVLink(None, srcSystem=7, srcComponent=9)
+    for _mid, cls in mav.mavlink_map.items():
+        for _ in range(3):
+            args = random_args(cls, rnd)
+            got = ours.pack(cls(*args))
+            want = bytes(cls(*args).pack(ref))
+            ref.seq = (ref.seq + 1) % 256
+            assert got == want, cls.msgname

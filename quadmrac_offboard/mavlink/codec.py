@@ -182,6 +182,7 @@ class MavCodec:
             self._tx.signing.timestamp = Signing.now()
         self.rejects: Counter[str] = Counter()
         self.last_unknown_id = -1
+        self.skipped = 0  # frames left undecoded because their id was not wanted
         self.rx_frames = 0
         self.tx_frames = 0
         self.tx_bytes = 0
@@ -191,10 +192,21 @@ class MavCodec:
         """The pymavlink object whose ``*_encode`` methods build messages."""
         return self._tx
 
-    def feed(self, data: bytes | bytearray) -> list[Frame]:
-        """Decode every good frame in a datagram (or tlog record); count the rest."""
+    def feed(self, data: bytes | bytearray, wanted: frozenset[int] | None = None) -> list[Frame]:
+        """Decode every good frame in a datagram (or tlog record); count the rest. With
+        ``wanted``, frames of other message ids are counted under "not wanted" and not
+        decoded (a controller needs two of a PX4's dozen streams)."""
         out: list[Frame] = []
         for start, end in split_frames(data, self.rejects):
+            if wanted is not None:
+                mid = (
+                    data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16)
+                    if data[start] == STX_V2
+                    else data[start + 5]
+                )
+                if mid not in wanted:
+                    self.skipped += 1
+                    continue
             f = self.decode_frame(data[start:end])
             if f is not None:
                 out.append(f)
@@ -242,8 +254,37 @@ class MavCodec:
         return Frame(msg, bytes(raw), sysid, compid, msgid, 2 if v2 else 1, signed)
 
     def pack(self, msg: Any) -> bytes:
-        """Serialise with our sysid/compid and the next sequence number."""
-        buf = bytes(msg.pack(self._tx))
+        """Serialise with our sysid/compid and the next sequence number. Unsigned MAVLink 2
+        frames of messages without char[] fields are built here (the same bytes as
+        pymavlink's packer, tests/test_codec.py, at a third of its cost); the rest, and every
+        signed frame, go through pymavlink."""
+        names = None if self.signing is not None else _pack_plan(msg)
+        if names is None:
+            buf = bytes(msg.pack(self._tx))
+        else:
+            vals: list[Any] = []
+            for name, n in names:
+                v = getattr(msg, name)
+                if n:
+                    vals.extend(v)
+                else:
+                    vals.append(v)
+            payload = msg.unpacker.pack(*vals).rstrip(b"\0") or b"\0"
+            mid = type(msg).id  # not msg.id: some messages have a field named id
+            head = struct.pack(
+                "<BBBBBBBHB",
+                STX_V2,
+                len(payload),
+                0,
+                0,
+                self._tx.seq,
+                self.sysid,
+                self.compid,
+                mid & 0xFFFF,
+                mid >> 16,
+            )
+            crc = x25(bytes((msg.crc_extra,)), x25(head[1:] + payload))
+            buf = head + payload + struct.pack("<H", crc)
         self._tx.seq = (self._tx.seq + 1) % 256
         self.tx_frames += 1
         self.tx_bytes += len(buf)
@@ -294,6 +335,24 @@ def _plan(cls: Any) -> tuple[Any, int, list[int] | None, list[tuple[int, int]], 
     groups = [(offsets[o], lengths[o]) for o in order]  # char[N] is one struct item
     str_idx = [i for i in range(len(order)) if cls.fieldtypes[i] == "char"]  # ctor order
     return cls, cls.unpacker.size, flat, groups, str_idx
+
+
+_PACK_PLANS: dict[int, list[tuple[str, int]] | None] = {}
+
+
+def _pack_plan(msg: Any) -> list[tuple[str, int]] | None:
+    """(attribute, array length or 0) in wire order, or None for messages with char[]
+    fields (pymavlink packs their raw byte strings its own way)."""
+    mid = type(msg).id
+    if mid in _PACK_PLANS:
+        return _PACK_PLANS[mid]
+    cls = type(msg)
+    if "char" in cls.fieldtypes:
+        plan = None
+    else:
+        plan = [(name, cls.array_lengths[i]) for i, name in enumerate(cls.ordered_fieldnames)]
+    _PACK_PLANS[mid] = plan
+    return plan
 
 
 _OFFSETS: dict[int, list[int]] = {}

@@ -21,7 +21,12 @@ from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.mavlink.codec import MavCodec, Signing
 from quadmrac_offboard.mavlink.tlog import TlogWriter
 from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint, parse_hostport
-from quadmrac_offboard.offboard.session import TRACE_COLUMNS, FlightSession, Phase
+from quadmrac_offboard.offboard.session import (
+    TRACE_COLUMNS,
+    WANTED_MSGIDS,
+    FlightSession,
+    Phase,
+)
 
 
 def parse_url(url: str) -> tuple[str, Addr]:
@@ -80,7 +85,7 @@ class FlyApp:
         if self.tlog is not None:
             self.tlog.write_datagram(data)
         s = self.session
-        for f in self.codec.feed(data):
+        for f in self.codec.feed(data, WANTED_MSGIDS):
             self.rx += 1
             out = s.on_frame(f, time.monotonic())
             if s.target is not None and (f.sysid, f.compid) == s.target:

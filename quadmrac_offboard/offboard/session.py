@@ -32,6 +32,9 @@ from quadmrac_offboard.mavlink.codec import Frame
 from quadmrac_offboard.offboard import signals
 
 BUILT_OUTPUTS = ("actuator", "rates", "attitude")
+# What on_frame reads (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, COMMAND_ACK, STATUSTEXT):
+# the link decodes only these; the rest of a PX4's streams is counted and skipped.
+WANTED_MSGIDS = frozenset({0, 30, 32, 77, 253})
 RATES_MASK = 128  # SET_ATTITUDE_TARGET: ignore the attitude; body rates and thrust used
 OFFBOARD_MAIN = 6
 AUTO_MAIN, LAND_SUB = 4, 6

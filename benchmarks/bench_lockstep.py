@@ -1,0 +1,117 @@
+"""The simulator's lockstep rate with one minimal offboard client on loopback.
+
+    python benchmarks/bench_lockstep.py [--seconds 50] [--runs 3]
+
+`quadmrac sim --clock lockstep` advances one control period (4 ms) per setpoint. The client
+here does as little as a client can: it arms the vehicle, switches it to OFFBOARD, then
+sends one pre-packed SET_ACTUATOR_CONTROL_TARGET (hover thrust) per ATTITUDE it receives,
+polling its socket. So the figure is the simulator's cost per period plus the loopback
+round trip, not a controller's. The full MRAC loop (quadmrac demo) is bench_demo.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import subprocess
+import sys
+import time
+
+from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.offboard.demo import free_udp_port
+
+HOVER = 1.79 * 9.81 / 40.0  # the paper's vehicle: m g / thrust_max
+
+
+def has_attitude(data: bytes) -> int:
+    """time_boot_ms of the first ATTITUDE frame (MAVLink 2) in a datagram, else -1."""
+    i = 0
+    while i + 10 <= len(data) and data[i] == 0xFD:
+        mlen = data[i + 1]
+        if data[i + 7] == 30 and data[i + 8] == 0 and data[i + 9] == 0:
+            return int.from_bytes(data[i + 10 : i + 14].ljust(4, b"\0"), "little")
+        i += 12 + mlen + (13 if data[i + 2] & 1 else 0)
+    return -1
+
+
+def one_run(seconds: float) -> float:
+    port, client = free_udp_port(), free_udp_port()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", client))
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "quadmrac_offboard.cli",
+            "sim",
+            "--clock",
+            "lockstep",
+            "--bind",
+            f"127.0.0.1:{port}",
+            "--remote",
+            f"127.0.0.1:{client}",
+            "--config",
+            "configs/demo.toml",
+            "--quiet",
+        ],
+        stderr=subprocess.DEVNULL,
+    )
+    vehicle = ("127.0.0.1", port)
+    c = MavCodec(255, 190)
+    sp = c.pack(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, HOVER] + [0] * 4))
+    try:
+        sock.settimeout(30)
+        sock.recvfrom(65535)  # boot heartbeat
+        sock.setblocking(False)
+
+        def exchange(frame: bytes) -> int:
+            """Send, then poll until a datagram with ATTITUDE comes back."""
+            sock.sendto(frame, vehicle)
+            end = time.perf_counter() + 2.0
+            while time.perf_counter() < end:
+                try:
+                    data = sock.recv(65535)
+                except BlockingIOError:
+                    continue
+                ms = has_attitude(data)
+                if ms >= 0:
+                    return ms
+            raise SystemExit("the simulator stopped answering")
+
+        for _ in range(300):  # 1.2 s of setpoints: OFFBOARD may be entered
+            exchange(sp)
+        for cmd in (
+            c.mav.command_long_encode(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0),
+            c.mav.command_long_encode(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+        ):
+            sock.sendto(c.pack(cmd), vehicle)
+            exchange(sp)
+        n = round(seconds / 0.004)
+        t0_ms = exchange(sp)
+        t = time.perf_counter()
+        for _ in range(n):
+            last_ms = exchange(sp)
+        wall = time.perf_counter() - t
+    finally:
+        sim.terminate()
+        sim.wait(timeout=20)
+        sock.close()
+    simulated = (last_ms - t0_ms) / 1000.0
+    return simulated / wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=50.0, help="simulated flight per run")
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
+    rates = [one_run(args.seconds) for _ in range(args.runs)]
+    print(
+        f"lockstep, 250 Hz, minimal client: median {statistics.median(rates):.1f}x real time "
+        f"(runs: {', '.join(f'{r:.1f}' for r in rates)})"
+    )
+
+
+if __name__ == "__main__":
+    main()
