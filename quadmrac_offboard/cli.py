@@ -160,6 +160,28 @@ def _fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.config import bundled_config_path, load_config
+    from quadmrac_offboard.replay import run_replay, stream
+
+    if not Path(args.file).is_file():
+        raise QuadmracError(f"{args.file}: no such file")
+    if args.stream:
+        if not args.connect:
+            raise QuadmracError("--stream needs --connect udpout:HOST:PORT")
+        from quadmrac_offboard.offboard.app import parse_url
+
+        kind, addr = parse_url(args.connect)
+        if kind != "udpout":
+            raise QuadmracError(f"--connect: --stream sends, so use udpout:HOST:PORT, not {kind}")
+        stream(args.file, addr, args.speed, args.sysid, args.quiet)
+        return 0
+    if not args.out:
+        raise QuadmracError("replay needs --out DIR (or --stream --connect URL)")
+    cfg = load_config(args.config or bundled_config_path("demo.toml"))
+    return run_replay(cfg, args.file, Path(args.out), args.sysid, args.quiet, args.reference)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from quadmrac_offboard.offboard.demo import run_demo
 
@@ -209,6 +231,25 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_signing(f)
     f.set_defaults(func=_fly)
+    rp = sub.add_parser(
+        "replay", help="run a tlog through the MRAC (--out) or re-send it as a vehicle (--stream)"
+    )
+    rp.add_argument("file", help="the tlog to read")
+    rp.add_argument("--out", default=None, help="output directory (CSV, summary, plots)")
+    rp.add_argument("--sysid", type=int, default=None, help="vehicle (default: first autopilot)")
+    rp.add_argument("--config", default=None, help="controller TOML (default: configs/demo.toml)")
+    rp.add_argument(
+        "--reference",
+        default="auto",
+        choices=("auto", "level", "config"),
+        help="what the MRAC tracks: the log's ATTITUDE_TARGET (auto), level, or the config's "
+        "command profile from arming",
+    )
+    rp.add_argument("--stream", action="store_true", help="re-send the vehicle's frames over UDP")
+    rp.add_argument("--connect", default=None, help="--stream target, udpout:HOST:PORT")
+    rp.add_argument("--speed", type=float, default=1.0, help="--stream: X times real time")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar")
+    rp.set_defaults(func=_replay)
     d = sub.add_parser("demo", help="simulator + controller on loopback: the paper's scenario")
     d.add_argument("--out", default="demo_out", help="output directory")
     d.add_argument("--config", default=None, help="experiment TOML (default: configs/demo.toml)")

@@ -14,6 +14,9 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
+from quadmrac_offboard.config import bundled_config_path, load_config
+from quadmrac_offboard.mavlink.tlog_reader import read_tlog
+from quadmrac_offboard.replay import replay_records
 from tests.sim_process import SimProcess
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
@@ -95,7 +98,12 @@ def test_mavproxy_sees_it_online_and_arms_it(sim_proc: SimProcess, tmp_path: Pat
     rep = sim_proc.stop()
     assert [e["kind"] for e in rep["events"]] == ["armed", "disarmed"], rep["events"]
     assert "fence breach" not in "\n".join(mp.seen)
-    # MAVProxy's own tlog of the session is readable and holds the vehicle's heartbeats.
+    # MAVProxy's own tlog of the session is readable and holds the vehicle's heartbeats,
+    # and `quadmrac replay` reads it back: every record good, the vehicle's attitude found.
     log = mavutil.mavlink_connection(str(mp.log))
     hb = log.recv_match(type="HEARTBEAT")
     assert hb is not None and hb.autopilot == 12
+    buf, recs, rep = read_tlog(mp.log)
+    assert not rep.skipped, rep.as_dict()
+    res = replay_records(load_config(bundled_config_path("demo.toml")), buf, recs, rep)
+    assert res.summary["vehicle"]["sysid"] == 1 and res.summary["samples"] > 100

@@ -1,0 +1,303 @@
+"""Reading tlogs as real files come: damaged, spliced, truncated.
+
+A tlog is a sequence of records, each an 8-byte big-endian microsecond timestamp followed
+by one raw MAVLink 1 or 2 frame. Real files contain junk between records, zero-filled gaps
+(a logger that pre-allocated), frames with bad CRCs, message ids this dialect lacks, signed
+frames, wall-clock jumps backwards and a torn last record. The reader walks the bytes
+itself (one pass, frames sliced by their length fields, CRC checked once) and resynchronises
+on the next plausible record after damage; everything it skips is counted under a reason
+in :attr:`TlogReport.skipped`, nothing is raised. Decoding to pymavlink messages is left
+to the caller (:class:`~quadmrac_offboard.mavlink.codec.MavCodec`), or skipped entirely
+for the attitude stream (:func:`read_attitude`), which is what replay needs fast.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from quadmrac_offboard.mavlink.codec import (
+    _CRC_EXTRA,
+    HEADER_V1,
+    HEADER_V2,
+    IFLAG_SIGNED,
+    SIGNATURE_LEN,
+    STX_V1,
+    STX_V2,
+    x25,
+)
+
+TS_MIN_US = 946_684_800_000_000  # 2000-01-01: older is not a tlog timestamp
+TS_MAX_US = 4_102_444_800_000_000  # 2100-01-01
+_TS = struct.Struct(">Q")
+
+
+@dataclass
+class TlogReport:
+    """What a pass over a file found: counts by reason, never an exception."""
+
+    path: str = ""
+    bytes: int = 0
+    records: int = 0  # frames yielded
+    skipped: Counter[str] = field(default_factory=Counter)
+    skipped_bytes: int = 0
+    time_backwards: int = 0  # records whose timestamp is older than the previous one
+    signed_unverified: int = 0  # signed frames (no key given: passed on, not verified)
+    shared_timestamp: int = 0  # frames that followed another inside one record
+    systems: Counter[tuple[int, int]] = field(default_factory=Counter)  # (sysid, compid)
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "path": self.path,
+            "bytes": self.bytes,
+            "records": self.records,
+            "skipped": dict(self.skipped),
+            "skipped_bytes": self.skipped_bytes,
+            "time_backwards": self.time_backwards,
+            "signed_unverified": self.signed_unverified,
+            "shared_timestamp": self.shared_timestamp,
+            "systems": {f"{s}/{c}": n for (s, c), n in sorted(self.systems.items())},
+        }
+
+
+@dataclass(frozen=True)
+class Record:
+    """One frame of a tlog: its timestamp and where its bytes are in the file's buffer."""
+
+    t_us: int
+    start: int
+    end: int
+    msgid: int
+    sysid: int
+    compid: int
+    version: int
+
+
+def _frame_at(buf: bytes, i: int, n: int) -> tuple[int, int, int, int, int] | str:
+    """(end, msgid, sysid, compid, version) of a frame starting at buf[i], or why not."""
+    stx = buf[i]
+    if stx == STX_V2:
+        if i + HEADER_V2 > n:
+            return "truncated record at end"
+        mlen = buf[i + 1]
+        if buf[i + 2] & ~IFLAG_SIGNED:
+            return "unknown incompat flag"
+        end = i + HEADER_V2 + mlen + 2 + (SIGNATURE_LEN if buf[i + 2] & IFLAG_SIGNED else 0)
+        msgid = buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)
+        sysid, compid, hl, ver = buf[i + 5], buf[i + 6], HEADER_V2, 2
+    elif stx == STX_V1:
+        if i + HEADER_V1 > n:
+            return "truncated record at end"
+        mlen = buf[i + 1]
+        end = i + HEADER_V1 + mlen + 2
+        msgid, sysid, compid, hl, ver = buf[i + 5], buf[i + 3], buf[i + 4], HEADER_V1, 1
+    else:
+        return "no frame after timestamp"
+    if end > n:
+        return "truncated record at end"
+    extra = _CRC_EXTRA.get(msgid)
+    if extra is None:
+        return f"unknown message id {msgid}"
+    crc = x25(bytes((extra,)), x25(buf[i + 1 : i + hl + mlen]))
+    if crc != buf[i + hl + mlen] | (buf[i + hl + mlen + 1] << 8):
+        return "bad CRC"
+    return end, msgid, sysid, compid, ver
+
+
+def _plausible(t_us: int) -> bool:
+    return TS_MIN_US <= t_us <= TS_MAX_US
+
+
+def iter_records(buf: bytes, report: TlogReport) -> Iterator[Record]:
+    """Every good record of a tlog held in ``buf``, in file order."""
+    n = len(buf)
+    report.bytes = n
+    i = 0
+    last_t = -1
+    while i + 8 < n:
+        t_us = _TS.unpack_from(buf, i)[0]
+        why: str
+        if _plausible(t_us):
+            got = _frame_at(buf, i + 8, n)
+            if isinstance(got, tuple):
+                end, msgid, sysid, compid, ver = got
+                if t_us < last_t:
+                    report.time_backwards += 1
+                last_t = t_us
+                if ver == 2 and buf[i + 10] & IFLAG_SIGNED:
+                    report.signed_unverified += 1
+                report.records += 1
+                report.systems[(sysid, compid)] += 1
+                yield Record(t_us, i + 8, end, msgid, sysid, compid, ver)
+                # Some writers put a whole datagram in one record: further good frames
+                # straight after a frame (no timestamp of their own; a plausible timestamp
+                # cannot start with an STX byte) share its timestamp.
+                while end < n and buf[end] in (STX_V1, STX_V2):
+                    more = _frame_at(buf, end, n)
+                    if not isinstance(more, tuple):
+                        break
+                    start = end
+                    end, msgid, sysid, compid, ver = more
+                    report.records += 1
+                    report.shared_timestamp += 1
+                    report.systems[(sysid, compid)] += 1
+                    yield Record(t_us, start, end, msgid, sysid, compid, ver)
+                i = end
+                continue
+            why = got
+            if why == "truncated record at end" and _next_record(buf, i + 9, n) < 0:
+                report.skipped[why] += 1
+                report.skipped_bytes += n - i
+                return
+        else:
+            why = "zero-filled gap" if buf[i : i + 8] == bytes(8) else "junk between records"
+        # Damage: count it once, skip to the next position where a plausible timestamp is
+        # followed by a frame with a good CRC (or, for an unknown id, a well-formed one).
+        nxt = _next_record(buf, i + 1, n)
+        skip_to = n if nxt < 0 else nxt
+        if why.startswith("unknown message id") or why == "bad CRC":
+            # The frame's own length is trustworthy when a record follows right after it.
+            frame_end = _length_end(buf, i + 8, n)
+            if frame_end is not None and (frame_end == n or _is_record(buf, frame_end, n)):
+                skip_to = frame_end
+        report.skipped[why] += 1
+        report.skipped_bytes += skip_to - i
+        i = skip_to
+    if n - i > 0:
+        report.skipped["truncated record at end"] += 1
+        report.skipped_bytes += n - i
+
+
+def _length_end(buf: bytes, j: int, n: int) -> int | None:
+    if j >= n:
+        return None
+    if buf[j] == STX_V2 and j + HEADER_V2 <= n:
+        sig = SIGNATURE_LEN if buf[j + 2] & IFLAG_SIGNED else 0
+        e = j + HEADER_V2 + buf[j + 1] + 2 + sig
+    elif buf[j] == STX_V1 and j + HEADER_V1 <= n:
+        e = j + HEADER_V1 + buf[j + 1] + 2
+    else:
+        return None
+    return e if e <= n else None
+
+
+def _is_record(buf: bytes, i: int, n: int) -> bool:
+    if i + 8 >= n:
+        return False
+    return _plausible(_TS.unpack_from(buf, i)[0]) and isinstance(_frame_at(buf, i + 8, n), tuple)
+
+
+def _is_boundary(buf: bytes, i: int, n: int, depth: int = 3) -> bool:
+    """A record starts at i: a plausible timestamp, then a good frame, or a frame-shaped one
+    (bad CRC, unknown id) that ends at the end of the file or where a good record starts.
+    So damage is reported record by record, not swallowed by the run before it."""
+    if _is_record(buf, i, n):
+        return True
+    if i + 8 >= n or not _plausible(_TS.unpack_from(buf, i)[0]):
+        return False
+    e = _length_end(buf, i + 8, n)
+    if e is None:
+        return False
+    # Damaged records come in runs: follow the chain a few records deep.
+    return e == n or _is_record(buf, e, n) or (depth > 0 and _is_boundary(buf, e, n, depth - 1))
+
+
+def _next_record(buf: bytes, start: int, n: int) -> int:
+    """The first position >= start where a record begins (see _is_boundary), or -1."""
+    j = start + 8  # candidate STX positions; the record starts 8 bytes earlier
+    while True:
+        a = buf.find(b"\xfd", j)
+        b = buf.find(b"\xfe", j)
+        cands = [c for c in (a, b) if c >= 0]
+        if not cands:
+            return -1
+        c = min(cands)
+        if c - 8 >= start and _is_boundary(buf, c - 8, n):
+            return c - 8
+        j = c + 1
+
+
+def read_tlog(path: str | Path) -> tuple[bytes, list[Record], TlogReport]:
+    """The file's bytes, its good records and the report of what was skipped."""
+    buf = Path(path).read_bytes()
+    report = TlogReport(path=str(path))
+    return buf, list(iter_records(buf, report)), report
+
+
+# ---------------------------------------------------------------- the attitude stream
+ATTITUDE_ID = 30
+_ATT = struct.Struct("<Iffffff")
+
+
+def payload_of(buf: bytes, r: Record, size: int) -> bytes:
+    """A record's payload, MAVLink 2's trailing-zero truncation undone to ``size`` bytes."""
+    hl = HEADER_V2 if r.version == 2 else HEADER_V1
+    p = buf[r.start + hl : r.start + hl + buf[r.start + 1]]
+    return p if len(p) >= size else p + bytes(size - len(p))
+
+
+def read_attitude(path: str | Path, sysid: int | None = None) -> tuple[np.ndarray, TlogReport]:
+    """ATTITUDE of one system as an (N, 8) array: t_us, time_boot_ms, roll, pitch, yaw,
+    rollspeed, pitchspeed, yawspeed. ``sysid`` None: the first system that sends it.
+
+    A clean file goes through a compiled scanner (every record framed by its length and
+    CRC-checked, ATTITUDE unpacked, no message objects); at the first thing it does not
+    expect (damage, a shared record, an unknown id) the whole file is read again by the
+    careful reader below, which counts what it skips."""
+    buf = Path(path).read_bytes()
+    fast = _fast_attitude(buf, sysid)
+    if fast is not None:
+        fast_rows, n_records, systems = fast
+        report = TlogReport(path=str(path), bytes=len(buf), records=n_records)
+        report.systems.update(systems)
+        return fast_rows, report
+    report = TlogReport(path=str(path))
+    recs = list(iter_records(buf, report))
+    rows: list[tuple[float, ...]] = []
+    for r in recs:
+        if r.msgid != ATTITUDE_ID:
+            continue
+        if sysid is None:
+            sysid = r.sysid
+        if r.sysid != sysid:
+            continue
+        rows.append((r.t_us, *_ATT.unpack(payload_of(buf, r, _ATT.size))))
+    out = np.array(rows, dtype=float) if rows else np.zeros((0, 8))
+    return out, report
+
+
+def _crc_extra_table() -> np.ndarray:
+    t = np.full(max(_CRC_EXTRA) + 1, -1, dtype=np.int64)
+    for mid, extra in _CRC_EXTRA.items():
+        t[mid] = extra
+    return t
+
+
+_EXTRA_TABLE: np.ndarray | None = None
+
+
+def _fast_attitude(
+    buf: bytes, sysid: int | None
+) -> tuple[np.ndarray, int, Counter[tuple[int, int]]] | None:
+    global _EXTRA_TABLE
+    from quadmrac_offboard.mavlink.tlog_scan import scan_attitude
+
+    if _EXTRA_TABLE is None:
+        _EXTRA_TABLE = _crc_extra_table()
+    data = np.frombuffer(buf, dtype=np.uint8)
+    out = np.empty((len(buf) // 30 + 1, 8))
+    sys_count = np.zeros(256 * 256, dtype=np.int64)
+    n_rows, n_records, ok = scan_attitude(
+        data, _EXTRA_TABLE, -1 if sysid is None else sysid, TS_MIN_US, TS_MAX_US, out, sys_count
+    )
+    if not ok:
+        return None
+    systems: Counter[tuple[int, int]] = Counter()
+    for k in np.nonzero(sys_count)[0]:
+        systems[(int(k) >> 8, int(k) & 0xFF)] = int(sys_count[k])
+    return out[:n_rows].copy(), int(n_records), systems

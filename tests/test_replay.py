@@ -1,0 +1,215 @@
+"""tlog reading as real files come (damage counted, never raised), `quadmrac replay`
+through the controller's step function, and `--stream` re-sending a recorded vehicle."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import socket
+import struct
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from quadmrac_offboard.cli import main
+from quadmrac_offboard.config import bundled_config_path, load_config
+from quadmrac_offboard.mavlink.codec import MavCodec, frame_crc
+from quadmrac_offboard.mavlink.tlog_reader import payload_of, read_attitude, read_tlog
+from quadmrac_offboard.replay import COLUMNS, replay_records, stream
+
+T0 = 1_765_000_000_000_000  # a 2025 timestamp (µs)
+
+
+def rec(frame: bytes, t_us: int) -> bytes:
+    return struct.pack(">Q", t_us) + frame
+
+
+def att(c: MavCodec, ms: int, roll: float = 0.01) -> bytes:
+    return c.pack(c.mav.attitude_encode(ms, roll, -0.02, 0.5, 0.0, 0.0, 0.0))
+
+
+def test_reader_survives_what_real_files_contain(tmp_path: Path) -> None:
+    v, other, gcs = MavCodec(1, 1), MavCodec(7, 1), MavCodec(255, 190)
+    hb = v.pack(v.mav.heartbeat_encode(2, 12, 81, 0, 3, 3))
+    bad_crc = bytearray(att(v, 30))
+    bad_crc[-1] ^= 0xFF
+    unknown = bytearray(att(v, 40))  # a well-formed frame whose id this dialect lacks
+    unknown[7:10] = bytes((0x01, 0xFF, 0x00))
+    signed = bytearray(att(v, 50))
+    signed[2] |= 1  # the flag is under the CRC: recompute it
+    mlen = signed[1]
+    signed[10 + mlen : 12 + mlen] = struct.pack("<H", frame_crc(signed, 10, mlen, 30))
+    signed += bytes(13)  # signature block (no key: passed on, counted as unverified)
+    v1 = bytes([0xFE, 9, 0, 1, 1, 0]) + struct.pack("<IBBBBB", 0, 2, 12, 81, 3, 3)
+    v1 += struct.pack("<H", frame_crc(v1 + b"\0\0", 6, 9, 0))
+    data = b"".join(
+        [
+            rec(hb, T0),
+            rec(att(v, 10), T0 + 4000),
+            b"\x13\x37junk",  # junk between records
+            rec(att(v, 20), T0 + 8000),
+            bytes(64),  # a zero-filled gap
+            rec(bytes(bad_crc), T0 + 12000),
+            rec(bytes(unknown), T0 + 16000),
+            rec(bytes(signed), T0 + 20000),
+            rec(att(other, 5), T0 + 21000),  # another system
+            rec(gcs.pack(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4, 3)), T0 + 22000),
+            rec(v1, T0 + 23000),  # a MAVLink 1 heartbeat
+            rec(att(v, 60) + att(v, 64), T0 - 5_000_000),  # clock jumped back; 2 frames, 1 record
+            rec(att(v, 70), T0 + 30000)[:-7],  # torn last record
+        ]
+    )
+    path = tmp_path / "hostile.tlog"
+    path.write_bytes(data)
+    _, recs, rep = read_tlog(path)
+    ids = [(r.sysid, r.msgid) for r in recs]
+    assert ids == [(1, 0), (1, 30), (1, 30), (1, 30), (7, 30), (255, 0), (1, 0), (1, 30), (1, 30)]
+    assert rep.skipped == {
+        "junk between records": 1,
+        "zero-filled gap": 1,
+        "bad CRC": 1,
+        "unknown message id 65281": 1,
+        "truncated record at end": 1,
+    }
+    assert rep.time_backwards == 1 and rep.signed_unverified == 1 and rep.shared_timestamp == 1
+    a, _ = read_attitude(path)
+    assert list(a[:, 1]) == [10, 20, 50, 60, 64]  # system 1 only; damaged ones left out
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("flight")
+    assert main(["demo", "--out", str(out), "--duration", "6", "--quiet", "--no-compare"]) == 0
+    return out
+
+
+def test_reader_agrees_with_pymavlink(flight: Path) -> None:
+    ours, rep = read_attitude(flight / "vehicle.tlog")
+    log = mavutil.mavlink_connection(str(flight / "vehicle.tlog"))
+    theirs = []
+    while (m := log.recv_match(type="ATTITUDE")) is not None:
+        theirs.append((m.time_boot_ms, m.roll, m.pitch, m.yaw))
+    assert not rep.skipped and len(ours) == len(theirs) > 1500
+    assert np.array_equal(ours[:, 1:5], np.array(theirs))
+    # The compiled clean-file path and the careful reader give the same rows.
+    buf, recs, _ = read_tlog(flight / "vehicle.tlog")
+    careful = [
+        (r.t_us, *struct.unpack("<Iffffff", payload_of(buf, r, 28)))
+        for r in recs
+        if r.msgid == 30 and r.sysid == 1
+    ]
+    assert np.array_equal(ours, np.array(careful, dtype=float))
+
+
+def test_replay_of_our_flight_reproduces_its_commands(flight: Path, tmp_path: Path) -> None:
+    """The vehicle's tlog holds the telemetry the controller flew on; replayed through the
+    same step function with the same command profile, the MRAC must command what it did.
+    The only differences: the controller averaged the pre-arm attitude over the samples it
+    received in its pre-stream phases, replay over those since the first setpoint in the
+    log, and the reference-model start differs by a few mrad; the bound is 1 % of the peak
+    command (measured: 0.06 %)."""
+    out = tmp_path / "r"
+    rc = main(
+        ["replay", str(flight / "vehicle.tlog"), "--out", str(out), "--reference", "config"]
+        + ["--quiet"]
+    )
+    assert rc == 0
+    got = _csv(out / "replay.csv")
+    flown = _csv(flight / "trace.csv")
+    n = len(flown["t"])
+    assert len(got["t_s"]) >= n
+    assert np.allclose(got["t_s"][:n], flown["t"], atol=1e-9)
+    for k in ("u_tx", "u_ty", "u_tz"):
+        peak = np.max(np.abs(flown[k]))
+        assert np.max(np.abs(got[k][:n] - flown[k])) < 0.01 * peak, k
+    # The recorded setpoints (the controller's SET_ACTUATOR_CONTROL_TARGET) sit beside.
+    assert np.isfinite(got["rec_actuator_0"][10:]).all()
+    s = json.loads((out / "replay_summary.json").read_text())
+    assert s["vehicle"] == {"sysid": 1, "compid": 1} and s["attitude_rate_hz"] == 250.0
+    for f in ("replay_attitude.png", "replay_commands.png", "replay_theta_hat.png"):
+        assert (out / f).stat().st_size > 0
+
+
+def _csv(path: Path) -> dict[str, np.ndarray]:
+    rows = list(csv.reader(path.open()))
+    a = np.array(rows[1:], dtype=float)
+    return {h: a[:, i] for i, h in enumerate(rows[0])}
+
+
+def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: Path) -> None:
+    """A 4 Hz telemetry-radio log (every 62nd ATTITUDE kept), then the same flight again
+    with time_boot_ms starting over (a reboot)."""
+    buf, recs, _ = read_tlog(flight / "vehicle.tlog")
+    keep = []
+    k = 0
+    for r in recs:
+        if r.msgid == 30:
+            k += 1
+            if k % 62:
+                continue
+        keep.append(rec(buf[r.start : r.end], r.t_us))
+    low = tmp_path / "low.tlog"
+    low.write_bytes(b"".join(keep) * 2)
+    cfg = load_config(bundled_config_path("demo.toml"))
+    b2, r2, rep2 = read_tlog(low)
+    res = replay_records(cfg, b2, r2, rep2)
+    s = res.summary
+    assert 3.5 < s["attitude_rate_hz"] < 4.5 and s["reboots"] == 1
+    assert any("indicative only" in n for n in s["notes"])
+    a = np.array(res.rows)
+    col = {name: i for i, name in enumerate(COLUMNS)}
+    assert a[:, col["substeps"]].max() >= 60  # 250 ms cut into 4 ms steps
+    computed = a[:, : col["substeps"]]  # the rec_* columns are NaN until a setpoint is seen
+    assert np.isfinite(computed).all()
+    theta = a[:, col["theta_hat_roll"] : col["theta_hat_yaw"] + 1]
+    # Θ̂ bounded (10 is 200x the ideal |Θ| = 0.05): the sub-steps kept explicit Euler stable.
+    assert np.max(np.abs(theta)) < 10.0
+
+
+def test_log_without_attitude_says_so(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    c = MavCodec(1, 1)
+    p = tmp_path / "hb.tlog"
+    p.write_bytes(rec(c.pack(c.mav.heartbeat_encode(2, 12, 81, 0, 3, 3)), T0))
+    assert main(["replay", str(p), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "no ATTITUDE" in capsys.readouterr().err
+
+
+def test_stream_resends_the_vehicle_with_its_timing(flight: Path) -> None:
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # The listener shares this process's GIL with the sender: a deep buffer, so a slow
+    # turn of the listener thread drops nothing (~3000 frames/s at x10).
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 << 20)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    got: list[tuple[float, bytes]] = []
+
+    def listen() -> None:
+        try:
+            while True:
+                d = rx.recv(65535)
+                got.append((time.perf_counter(), d))
+        except OSError:
+            pass
+
+    th = threading.Thread(target=listen, daemon=True)
+    th.start()
+    doc = stream(str(flight / "vehicle.tlog"), rx.getsockname(), 10.0, None, True)
+    time.sleep(0.3)
+    rx.close()
+    th.join(timeout=5)
+    buf, recs, _ = read_tlog(flight / "vehicle.tlog")
+    mine = [buf[r.start : r.end] for r in recs if r.sysid == 1 and r.compid == 1]
+    assert [d for _, d in got] == mine  # every frame of the vehicle, in order
+    # Timing: the log spans ~10 s; at x10 that is ~1 s of wall time (the lower bound is
+    # the schedule itself; the upper allows 1.5 s of scheduling delay on a loaded machine).
+    span = doc["log_span_s"] / 10
+    assert 0.95 * span < doc["wall_s"] < span + 1.5
+    assert (
+        hashlib.sha256(b"".join(mine)).digest()
+        == hashlib.sha256(b"".join(d for _, d in got)).digest()
+    )
