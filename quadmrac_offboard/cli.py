@@ -133,8 +133,13 @@ def _fly(args: argparse.Namespace) -> int:
     if args.output:
         overrides["offboard"] = {"output": args.output}
     cfg = load_config(args.config, overrides or None)
+    app_cls: Any = FlyApp
+    if args.transport == "mavsdk":
+        from quadmrac_offboard.offboard.mavsdk_link import MavsdkFlyApp
+
+        app_cls = MavsdkFlyApp
     try:
-        app = FlyApp(
+        app = app_cls(
             cfg,
             connect=args.connect,
             tlog=args.tlog,
@@ -144,8 +149,6 @@ def _fly(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise QuadmracError(str(exc)) from None
-    if args.transport != "pymavlink":
-        raise QuadmracError("--transport mavsdk is not built yet; use pymavlink")
     try:
         doc = asyncio.run(app.run())
     except OSError as exc:

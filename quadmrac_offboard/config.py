@@ -106,6 +106,14 @@ class CommandConfig:
     pitch: AxisCommand = field(default_factory=AxisCommand)
     yaw: AxisCommand = field(default_factory=AxisCommand)
     altitude: AxisCommand = field(default_factory=lambda: AxisCommand(offset=1.0))
+    csv: str = param(
+        "",
+        doc="a CSV of commands (columns t_s, roll, pitch, yaw, altitude; rad, m) flown by "
+        "quadmrac fly instead of the shapes above; relative to this config file",
+    )
+    csv_interp: Literal["linear", "hold"] = param(
+        "linear", doc="between CSV rows: linear interpolation or hold the last row"
+    )
 
 
 @dataclass(frozen=True)
@@ -359,4 +367,7 @@ def load_config(
     table.pop("experiments", None)  # the paper's run list, read by experiments.paper
     if overrides:
         table = merge(table, overrides)
+    cmd = table.get("command")
+    if isinstance(cmd, dict) and isinstance(cmd.get("csv"), str) and cmd["csv"]:
+        cmd["csv"] = str((p.parent / cmd["csv"]).resolve())  # relative to the config file
     return from_mapping(ExperimentConfig, table, str(p))

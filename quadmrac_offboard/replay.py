@@ -41,14 +41,13 @@ from typing import Any
 
 import numpy as np
 
+from quadmrac_offboard.commands import CommandSource
 from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.control.build import build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import D_XM0, N_DA
 from quadmrac_offboard.errors import QuadmracError
-from quadmrac_offboard.experiments.kernel import command_at
-from quadmrac_offboard.experiments.simulate import command_matrix
-from quadmrac_offboard.kinematics import body_to_euler_rates
+from quadmrac_offboard.kinematics import body_to_euler_rates, quaternion_to_euler
 from quadmrac_offboard.mavlink.tlog_reader import (
     ATTITUDE_ID,
     Record,
@@ -121,13 +120,6 @@ COLUMNS = (
 )
 
 
-def quat_to_euler(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
-    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
 def choose_vehicle(buf: bytes, recs: list[Record], sysid: int | None) -> tuple[int, int] | None:
     """(sysid, compid) of the vehicle to replay: ``sysid``'s attitude source, else the
     first autopilot heartbeat's system (type not GCS/companion, autopilot not INVALID),
@@ -182,9 +174,9 @@ def replay_records(
     has_target = reference == "auto" and any(r.msgid == 83 and r.sysid == vs for r in recs)
     if has_target:
         ref_src = "ATTITUDE_TARGET of the vehicle"
-    cp = command_matrix(cfg) if reference == "config" else None
+    cp = CommandSource(cfg) if reference == "config" else None
     if cp is not None:
-        ref_src = "the configured command profile from arming"
+        ref_src = f"the configured commands from arming: {cp.description}"
     armed = False
     t_arm_ms: int | None = None
     streaming = False  # a setpoint has been seen: fly's pre-arm averaging has begun
@@ -212,7 +204,7 @@ def replay_records(
             if mid == 139 and vals[10] in (0, vs):
                 actuator = list(vals[1:5])
             elif mid == 82 and vals[9] in (0, vs):
-                target = [*quat_to_euler(*vals[1:5]), vals[8]]
+                target = [*quaternion_to_euler(*vals[1:5]), vals[8]]
             continue
         if (rec.sysid, rec.compid) != vehicle and not (mid == 83 and rec.sysid == vs):
             continue
@@ -224,7 +216,7 @@ def replay_records(
         elif mid == 141 and alt_src == "":
             z, vz, alt_src = vals[4], 0.0, "ALTITUDE"
         elif mid == 83:
-            target = [*quat_to_euler(*vals[1:5]), vals[8]]
+            target = [*quaternion_to_euler(*vals[1:5]), vals[8]]
         elif mid == 140:
             actuator = list(vals[1:5])
         elif mid == ATTITUDE_ID:
@@ -253,7 +245,7 @@ def replay_records(
                         rest[6] = meas[6]
                         ctrl.reset(rest)
                         t_prev_ms = None
-                command_at(cp, (t_ms - t_arm_ms) / 1000.0, r4)
+                cp.at((t_ms - t_arm_ms) / 1000.0, r4)
             elif has_target and math.isfinite(target[0]):
                 r4[:] = (target[0], target[1], target[2], z0)
             else:

@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.kinematics import quaternion_to_euler
 from quadmrac_offboard.mavlink.codec import Frame, thrust_body
+from quadmrac_offboard.mavlink.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
 from sim_bridge import telemetry as tm
 from sim_bridge.inner_loops import (
     N_SP,
@@ -31,7 +32,6 @@ from sim_bridge.inner_loops import (
     SP_OFF,
     SP_RATES,
 )
-from sim_bridge.params import INT32, REAL32, ParamTable, encode_value
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, PlantBackend
 
 # PX4 main modes and AUTO sub modes (custom_mode = main << 16 | sub << 24).
@@ -107,10 +107,6 @@ class Setpoint:
     t_s: float = -1e9
 
 
-def _printable(text: str) -> str:
-    return "".join(c if c.isprintable() else "?" for c in text[:16])
-
-
 def _finite(*vals: float) -> bool:
     return all(math.isfinite(v) for v in vals)
 
@@ -150,6 +146,7 @@ class Autopilot:
         for mid in (*STREAM_RATE_FIELDS, *FIXED_STREAMS):
             self._set_rate(mid, self._default_rate(mid))
         self.params = self._make_params()
+        self.param_server = ParamServer(self.params, self.mav)
         self._emit_due()
 
     # ------------------------------------------------------------------ clock and state
@@ -254,10 +251,7 @@ class Autopilot:
                 self._statustext(SEV_WARNING, str(exc)[:50])
 
     def _param_value(self, name: str) -> Any:
-        p = self.params.get(name)
-        return self.mav.param_value_encode(
-            name.encode(), encode_value(p), p.ptype, len(self.params), self.params.index(name)
-        )
+        return self.param_server.value_msg(name)
 
     # ------------------------------------------------------------------ stream rates
     def _set_rate(self, msgid: int, hz: float) -> None:
@@ -745,43 +739,24 @@ class Autopilot:
         )
 
     # ------------------------------------------------------------------ other messages
+    def _param_reply(self, r: ParamReply) -> None:
+        self.outbox.extend(r.messages)
+        if r.reject is not None:
+            self.rejects[r.reject] += 1
+        if r.statustext is not None:
+            self._statustext(SEV_WARNING, r.statustext)
+
     def _on_param_request_list(self, f: Frame) -> None:
-        if not self._for_us(f, f.msg.target_system, f.msg.target_component):
-            return
-        for p in self.params.all():
-            self.outbox.append(self._param_value(p.name))
+        if self._for_us(f, f.msg.target_system, f.msg.target_component):
+            self._param_reply(self.param_server.request_list())
 
     def _on_param_request_read(self, f: Frame) -> None:
-        m = f.msg
-        if not self._for_us(f, m.target_system, m.target_component):
-            return
-        pid = m.param_id.decode(errors="replace") if isinstance(m.param_id, bytes) else m.param_id
-        if m.param_index >= 0:
-            p = self.params.at(int(m.param_index))
-            if p is None:
-                self.rejects["param index out of range"] += 1
-                return
-            pid = p.name
-        if pid not in self.params:
-            self.rejects["unknown parameter"] += 1
-            self._statustext(SEV_WARNING, f"param {_printable(pid)} unknown")
-            return
-        self.outbox.append(self._param_value(pid))
+        if self._for_us(f, f.msg.target_system, f.msg.target_component):
+            self._param_reply(self.param_server.request_read(f.msg))
 
     def _on_param_set(self, f: Frame) -> None:
-        m = f.msg
-        if not self._for_us(f, m.target_system, m.target_component):
-            return
-        pid = m.param_id.decode(errors="replace") if isinstance(m.param_id, bytes) else m.param_id
-        if pid not in self.params:
-            self.rejects["unknown parameter"] += 1
-            self._statustext(SEV_WARNING, f"param {_printable(pid)} unknown")
-            return
-        why = self.params.set(pid, int(m.param_type), float(m.param_value))
-        if why is not None:
-            self.rejects["param set refused"] += 1
-            self._statustext(SEV_WARNING, why)
-        self.outbox.append(self._param_value(pid))  # the value now held, changed or not
+        if self._for_us(f, f.msg.target_system, f.msg.target_component):
+            self._param_reply(self.param_server.set(f.msg))
 
     def _on_timesync(self, f: Frame) -> None:
         m = f.msg

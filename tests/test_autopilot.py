@@ -9,8 +9,8 @@ from typing import Any
 import pytest
 
 from quadmrac_offboard.config import load_config
+from quadmrac_offboard.mavlink.params import INT32, REAL32
 from sim_bridge.autopilot import AUTO, OFFBOARD, POSCTL, SUB_LAND, Autopilot
-from sim_bridge.params import INT32, REAL32
 from sim_bridge.plant_backend import PaperPlant
 from tests.mav_harness import Client
 

@@ -95,3 +95,16 @@ def test_demo_on_jsbsim_f450_stays_bounded(tmp_path: Path) -> None:
         assert a["e_sup"] < 0.6 and abs(a["theta_hat_final"]) < 10.0, (ax, a)
     assert abs(s["altitude"]["final_m"] - 1.0) < 0.5
     assert not s["vehicle"]["rejected"], s["vehicle"]["rejected"]
+
+
+def test_demo_in_real_time(tmp_path: Path) -> None:
+    """--realtime: the vehicle on the wall clock; the summary says so and reports the
+    controller's telemetry-to-setpoint latency (its size is a benchmark, not a test)."""
+    out = tmp_path / "rt"
+    assert main(["demo", "--realtime", "--out", str(out), "--duration", "3", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["clock"] == "realtime" and abs(s["samples"] - 750) <= 2 and "agreement" not in s
+    assert 0 < s["latency_us"]["p50"] <= s["latency_us"]["p99"]
+    assert 2.5 < s["flight_wall_s"] < 4.0  # 3 s of flight took about 3 s of wall time
+    for ax in ("roll", "pitch", "yaw"):
+        assert s["axes"][ax]["e_rms"] < 0.3

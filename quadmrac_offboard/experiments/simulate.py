@@ -17,6 +17,7 @@ import numpy as np
 from quadmrac_offboard.config import AxisCommand, ExperimentConfig
 from quadmrac_offboard.control.build import ControllerVectors, axis_bounds, build_controller
 from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.errors import QuadmracError
 from quadmrac_offboard.experiments.kernel import (
     CMD_CODES,
     K_AMP,
@@ -98,6 +99,11 @@ def plant_of(cfg: ExperimentConfig) -> np.ndarray:
 
 def prepare(cfg: ExperimentConfig) -> RunInputs:
     """Config -> kernel inputs (the controller designed from the nominal plant)."""
+    if cfg.command.csv:
+        raise QuadmracError(
+            "command.csv is flown by quadmrac fly (and replay --reference config); the batch "
+            "simulator takes the analytic shapes of [command] only"
+        )
     dt = cfg.run.dt_s
     pl = plant_of(cfg)
     ctrl = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)

@@ -69,6 +69,7 @@ class FlyApp:
         self._bar_t = 0.0
         self._fly_t0: float | None = None  # wall time of the first and last flight step
         self._fly_t1 = 0.0
+        self.gcs_peers: dict[Addr, float] = {}
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
@@ -78,6 +79,23 @@ class FlyApp:
             if self.tlog is not None:
                 self.tlog.write(raw)
             self.endpoint.send(raw, self.vehicle)
+            self.tx += 1
+
+    def _send_gcs(self) -> None:
+        """What the session queued for ground stations, to every other peer heard in the
+        last 10 s (a GCS talks to the controller's port directly, or via a router)."""
+        s = self.session
+        if not s.gcs_out:
+            return
+        msgs, s.gcs_out = s.gcs_out, []
+        now = time.monotonic()
+        peers = [a for a, seen in self.gcs_peers.items() if now - seen < 10.0 and a != self.vehicle]
+        for m in msgs:
+            raw = self.codec.pack(m)
+            if self.tlog is not None:
+                self.tlog.write(raw)
+            for a in peers:
+                self.endpoint.send(raw, a)
             self.tx += 1
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
@@ -96,6 +114,9 @@ class FlyApp:
                 if self._fly_t0 is None:
                     self._fly_t0 = t_in
                 self._fly_t1 = time.perf_counter()
+        if addr != self.vehicle:
+            self.gcs_peers[addr] = time.monotonic()
+        self._send_gcs()
         if s.phase in (Phase.DONE, Phase.FAILED):
             self._done.set()
         self._tick_bar()

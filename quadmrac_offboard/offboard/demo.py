@@ -154,7 +154,7 @@ def run_demo(args: argparse.Namespace) -> int:
         ]
         summary["vehicle"] = {k: rep[k] for k in ("rx_frames", "tx_frames", "rejected", "events")}
     # The batch simulation is of the paper's plant: only that backend has a twin to agree with.
-    comparable = clock == "lockstep" and args.backend == "paper"
+    comparable = clock == "lockstep" and args.backend == "paper" and not cfg.command.csv
     if not args.no_compare and comparable and summary.get("samples"):
         summary["agreement"] = compare_with_batch(cfg_path, summary, duration)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")

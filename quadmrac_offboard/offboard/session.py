@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from quadmrac_offboard.commands import CommandSource
 from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.control.build import axis_bounds, build_controller
 from quadmrac_offboard.control.controller import MracController
@@ -30,11 +31,14 @@ from quadmrac_offboard.experiments.simulate import command_matrix, metrics_from_
 from quadmrac_offboard.kinematics import euler_to_quaternion
 from quadmrac_offboard.mavlink.codec import Frame
 from quadmrac_offboard.offboard import signals
+from quadmrac_offboard.offboard.live import PARAM_MSGS, LiveLink
 
 BUILT_OUTPUTS = ("actuator", "rates", "attitude")
-# What on_frame reads (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, COMMAND_ACK, STATUSTEXT):
+# What on_frame reads (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, COMMAND_ACK, STATUSTEXT and
+# PARAM_REQUEST_READ/LIST, PARAM_SET):
 # the link decodes only these; the rest of a PX4's streams is counted and skipped.
-WANTED_MSGIDS = frozenset({0, 30, 32, 77, 253})
+WANTED_MSGIDS = frozenset({0, 20, 21, 23, 30, 32, 77, 253})  # + the parameter protocol
+OFFBOARD_RETRIES = 3
 RATES_MASK = 128  # SET_ATTITUDE_TARGET: ignore the attitude; body rates and thrust used
 OFFBOARD_MAIN = 6
 AUTO_MAIN, LAND_SUB = 4, 6
@@ -90,11 +94,20 @@ class FlightSession:
             rate_limit=self.o.rate_limit_rad_s if rates else None,
         )
         self.ctrl = MracController(vectors)
-        self._warm_up()
         self.bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
+        m = cfg.mrac
+        self.live = LiveLink(
+            self.ctrl, self.mav, m.law, m.sigma, m.gamma, self.bounds, cfg.run.control_period_s
+        )
+        # For ground stations, not the vehicle: parameter replies, STATUSTEXT about them,
+        # and the diagnostics. The link sends these to every other peer it has heard.
+        self.gcs_out: list[Any] = []
+        self.next_diag_vt = 0.0
         self.theta_ideal = vectors.theta_ideal
         self.cp = command_matrix(cfg)
+        self.commands = CommandSource(cfg)  # [command] shapes or command.csv
         self.r4 = np.zeros(4)
+        self._warm_up()
         self.phase = Phase.WAIT_VEHICLE
         self.target: tuple[int, int] | None = None
         self.events: list[dict[str, Any]] = []
@@ -124,6 +137,7 @@ class FlightSession:
         self.z_end: float | None = None
         self.last_meas = np.zeros(8)  # attitude the rates output converts its command at
         self.first_tick_wall: float | None = None
+        self.offboard_denials = 0
 
     def _warm_up(self) -> None:
         """Load the compiled step now: its first call costs up to seconds, which a lockstep
@@ -132,6 +146,14 @@ class FlightSession:
         self.ctrl.reset(meas)
         self.ctrl.step(meas, np.zeros(4), self.cfg.run.control_period_s)
         self.ctrl.reset(meas)
+        # The other compiled helpers a flight calls (numba loads each from its cache on
+        # first use, hundreds of ms: in the pre-stream that would be a gap in the stream).
+        att = mavlink.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        signals.measurement(att, 0.0, 0.0)
+        command_at(self.cp, 0.0, self.r4)
+        accumulate_sample(np.zeros(N_MT), self.ctrl.diag, np.zeros(3), 0.0, False)
+        euler_to_quaternion(0.0, 0.0, 0.0)
+        signals.body_rate_command(np.zeros(4), 0.0, 0.0, (1.0, 1.0, 1.0))
 
     # ------------------------------------------------------------------ helpers
     def _event(self, kind: str, text: str) -> None:
@@ -204,6 +226,17 @@ class FlightSession:
         if t == "HEARTBEAT":
             self._on_heartbeat(f, wall, out)
             return out
+        if t in PARAM_MSGS:
+            ts, tc = m.target_system, m.target_component
+            if ts in (0, self.o.sysid) and tc in (0, self.o.compid):
+                r = self.live.handle(t, m)
+                self.gcs_out.extend(r.messages)
+                if r.statustext is not None:
+                    self.gcs_out.append(self.mav.statustext_encode(4, r.statustext.encode()[:50]))
+                for name, value in self.live.changes:
+                    self._event("param", f"{name} set to {value:g}")
+                self.live.changes.clear()
+            return out
         if self.target is None or (f.sysid, f.compid) != self.target:
             other = self.target is not None and f.sysid != self.target[0]
             if (
@@ -271,7 +304,18 @@ class FlightSession:
         ok = int(m.result) == MAV_RESULT_ACCEPTED
         if p.command == CMD_SET_MODE and self.phase == Phase.OFFBOARD:
             if not ok:
-                self._fail(f"vehicle refused OFFBOARD (MAV_RESULT {int(m.result)})")
+                # PX4 refuses OFFBOARD while its view of the setpoint stream is too young
+                # (a hiccup on either side resets it): stream another pre-stream period and
+                # ask again, a few times, before giving up.
+                self.offboard_denials += 1
+                if self.offboard_denials > OFFBOARD_RETRIES:
+                    self._fail(
+                        f"vehicle refused OFFBOARD {self.offboard_denials} times "
+                        f"(MAV_RESULT {int(m.result)})"
+                    )
+                    return
+                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {int(m.result)})")
+                self._set_phase(Phase.PRESTREAM)
                 return
             self._event("offboard", "OFFBOARD accepted")
             self._set_phase(Phase.ARM)
@@ -385,9 +429,13 @@ class FlightSession:
             if self.last_setpoint is not None:
                 out.append(self.last_setpoint)
             return
-        command_at(self.cp, t, self.r4)
+        self.commands.at(t, self.r4)
         u = self.ctrl.step(meas, self.r4, dt)
+        self.live.h_s = dt
         self.last_meas = meas
+        if self.o.diagnostics_hz > 0 and self.vt >= self.next_diag_vt - 1e-9:
+            self.gcs_out.extend(self.live.diagnostics(round(self.vt * 1000)))
+            self.next_diag_vt = self.vt + 1.0 / self.o.diagnostics_hz
         sp = self.setpoint_from(u, round(self.vt * 1000))
         self.last_setpoint = sp
         out.append(sp)

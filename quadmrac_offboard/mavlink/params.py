@@ -1,4 +1,5 @@
-"""The vehicle's parameter table, as PX4 serves it over the parameter protocol.
+"""A parameter table served over MAVLink's parameter protocol, as PX4 serves its own: the
+simulated vehicle's (PX4's names) and the controller's (the MRAC's Γ, σ and law).
 
 Names are at most 16 characters; INT32 values travel bytewise in the float field (PX4's
 ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``), REAL32 values as floats.
@@ -10,6 +11,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 INT32 = 6  # MAV_PARAM_TYPE_INT32
 REAL32 = 9  # MAV_PARAM_TYPE_REAL32
@@ -43,10 +45,15 @@ def decode_value(ptype: int, raw: float) -> float:
 class ParamTable:
     """Ordered parameters with types, ranges and a change hook."""
 
-    def __init__(self, on_change: Callable[[str, float], None] | None = None) -> None:
+    def __init__(
+        self,
+        on_change: Callable[[str, float], None] | None = None,
+        check: Callable[[str, float], str | None] | None = None,
+    ) -> None:
         self._by_name: dict[str, Param] = {}
         self._order: list[str] = []
         self.on_change = on_change
+        self.check = check  # a cross-parameter rule: why (name, value) is refused, or None
 
     def add(
         self,
@@ -98,7 +105,66 @@ class ParamTable:
             return f"{name}: value is not finite"
         if not p.lo <= v <= p.hi:
             return f"{name}: {v:g} outside [{p.lo:g}, {p.hi:g}]"
+        if self.check is not None and (why := self.check(name, v)) is not None:
+            return why
         p.value = v
         if self.on_change is not None:
             self.on_change(name, v)
         return None
+
+
+def param_id(m: Any) -> str:
+    pid = m.param_id
+    return pid.decode(errors="replace") if isinstance(pid, bytes) else str(pid)
+
+
+def printable(text: str) -> str:
+    return "".join(c if c.isprintable() else "?" for c in text)[:16]
+
+
+@dataclass
+class ParamReply:
+    """What answering one parameter-protocol message produced."""
+
+    messages: list[Any]
+    reject: str | None = None  # a counted reason, when the request was refused
+    statustext: str | None = None  # a warning for the operator
+
+
+class ParamServer:
+    """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET against a table; no I/O."""
+
+    def __init__(self, table: ParamTable, mav: Any) -> None:
+        self.table = table
+        self.mav = mav
+
+    def value_msg(self, name: str) -> Any:
+        p = self.table.get(name)
+        return self.mav.param_value_encode(
+            name.encode(), encode_value(p), p.ptype, len(self.table), self.table.index(name)
+        )
+
+    def request_list(self) -> ParamReply:
+        return ParamReply([self.value_msg(p.name) for p in self.table.all()])
+
+    def request_read(self, m: Any) -> ParamReply:
+        pid = param_id(m)
+        if m.param_index >= 0:
+            p = self.table.at(int(m.param_index))
+            if p is None:
+                return ParamReply([], "param index out of range")
+            pid = p.name
+        if pid not in self.table:
+            return ParamReply([], "unknown parameter", f"param {printable(pid)} unknown")
+        return ParamReply([self.value_msg(pid)])
+
+    def set(self, m: Any) -> ParamReply:
+        pid = param_id(m)
+        if pid not in self.table:
+            return ParamReply([], "unknown parameter", f"param {printable(pid)} unknown")
+        why = self.table.set(pid, int(m.param_type), float(m.param_value))
+        # The value now held is echoed, changed or not: that is how a GCS learns the outcome.
+        reply = ParamReply([self.value_msg(pid)])
+        if why is not None:
+            reply.reject, reply.statustext = "param set refused", why
+        return reply

@@ -1,0 +1,116 @@
+"""The controller as a MAVLink component a ground station can watch and tune in flight.
+
+Parameters (the controller's own component, ``offboard.compid``, 191 by default):
+
+| name | type | range | meaning |
+|---|---|---|---|
+| MRAC_LAW | INT32 | 0-6 | update law: 0 mrac, 1 sigma, 2 emod, 3 deadzone, |
+| | | | 4 smooth_deadzone, 5 projection, 6 none |
+| MRAC_SIGMA | REAL32 | 0-10 | σ of σ-mod and e-mod |
+| MRAC_GAMMA_R/P/Y | REAL32 | 0-1e6 | adaptation gain Γ per axis |
+
+A change applies at the next control step; a value out of range, of the wrong type or not
+finite is refused with a STATUSTEXT, and PARAM_VALUE echoes the value held either way.
+One rule spans parameters: Θ̂ is integrated with explicit Euler at the control period h,
+and σ-mod's leakage -Γσ Θ̂ is unstable there once Γσh > 2 (found by setting σ = 0.5 with
+Γ ≈ 9500 at 250 Hz: the vehicle flipped). So with the sigma law, Γσh must stay ≤ 1
+(monotone decay); a change that breaks it is refused. e-mod's leakage scales with ‖e‖
+and is not checked.
+
+Diagnostics, at ``offboard.diagnostics_hz`` of vehicle time while flying:
+NAMED_VALUE_FLOAT ``e_roll``/``e_pitch``/``e_yaw`` (angle error to the reference model,
+rad), ``th_roll``/``th_pitch``/``th_yaw`` (Θ̂) and ``enc1_roll``/``enc1_pitch``/
+``enc1_yaw`` (‖e‖ / c1: above 1 the error is outside Theorem 1's ultimate bound), and one
+DEBUG_FLOAT_ARRAY (array_id 1, name ``MRAC``) with e, ‖e‖, Θ̂, c1 and ‖e‖/c1 per axis in
+that order (15 floats).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from quadmrac_offboard.control.controller import MracController
+from quadmrac_offboard.control.design import Bounds
+from quadmrac_offboard.control.laws import LAW_CODES, LAW_NAMES
+from quadmrac_offboard.control.layout import AXES, D_E0, D_ENORM, D_THETA, N_DA
+from quadmrac_offboard.mavlink.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
+
+PARAM_MSGS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
+GAMMA_NAMES = ("MRAC_GAMMA_R", "MRAC_GAMMA_P", "MRAC_GAMMA_Y")
+DEBUG_ARRAY_ID = 1
+
+
+class LiveLink:
+    """Parameter server and diagnostics for one controller; no I/O."""
+
+    def __init__(
+        self,
+        ctrl: MracController,
+        mav: Any,
+        law: str,
+        sigma: float,
+        gamma: tuple[float, ...],
+        bounds: dict[str, Bounds],
+        period_s: float,
+    ) -> None:
+        self.ctrl = ctrl
+        self.period_s = period_s
+        self.h_s = period_s  # the step actually taken (the telemetry interval); session sets it
+        self.mav = mav
+        self.bounds = bounds
+        self.changes: list[tuple[str, float]] = []
+        t = ParamTable(on_change=self._changed, check=self._check)
+        t.add("MRAC_LAW", INT32, LAW_CODES[law], 0, max(LAW_NAMES), "update law (see docs)")
+        t.add("MRAC_SIGMA", REAL32, sigma, 0.0, 10.0, "sigma of sigma-mod and e-mod")
+        for name, g in zip(GAMMA_NAMES, gamma, strict=True):
+            t.add(name, REAL32, g, 0.0, 1e6, "adaptation gain")
+        self.table = t
+        self.server = ParamServer(t, mav)
+
+    def _check(self, name: str, value: float) -> str | None:
+        t = self.table
+        v = {p.name: p.value for p in t.all()}
+        v[name] = value
+        if LAW_NAMES.get(int(v["MRAC_LAW"])) != "sigma":
+            return None
+        g = max(v[n] for n in GAMMA_NAMES)
+        stiff = g * v["MRAC_SIGMA"] * max(self.period_s, self.h_s)
+        if stiff > 1.0:
+            return f"{name}: sigma-mod G*s*h = {stiff:.3g} > 1 (unstable)"
+        return None
+
+    def _changed(self, name: str, value: float) -> None:
+        t = self.table
+        self.ctrl.set_law(
+            LAW_NAMES[int(t.value("MRAC_LAW"))],
+            sigma=t.value("MRAC_SIGMA"),
+            gamma=(t.value(GAMMA_NAMES[0]), t.value(GAMMA_NAMES[1]), t.value(GAMMA_NAMES[2])),
+        )
+        self.changes.append((name, value))
+
+    def handle(self, kind: str, m: Any) -> ParamReply:
+        if kind == "PARAM_REQUEST_LIST":
+            return self.server.request_list()
+        if kind == "PARAM_REQUEST_READ":
+            return self.server.request_read(m)
+        return self.server.set(m)
+
+    def diagnostics(self, t_ms: int) -> list[Any]:
+        d = self.ctrl.diag
+        e = [float(d[i * N_DA + D_E0]) for i in range(3)]
+        en = [float(d[i * N_DA + D_ENORM]) for i in range(3)]
+        th = [float(d[i * N_DA + D_THETA]) for i in range(3)]
+        c1 = [self.bounds[ax].c1 for ax in AXES]
+        ratio = [en[i] / c1[i] if c1[i] > 0 else 0.0 for i in range(3)]
+        out = []
+        for i, ax in enumerate(AXES):
+            for prefix, v in (("e_", e[i]), ("th_", th[i]), ("enc1_", ratio[i])):
+                out.append(self.mav.named_value_float_encode(t_ms, (prefix + ax).encode(), _f(v)))
+        data = [_f(v) for v in (*e, *en, *th, *c1, *ratio)] + [0.0] * (58 - 15)
+        out.append(self.mav.debug_float_array_encode(t_ms * 1000, b"MRAC", DEBUG_ARRAY_ID, data))
+        return out
+
+
+def _f(v: float) -> float:
+    return v if math.isfinite(v) else 0.0  # never NaN on the wire
