@@ -213,3 +213,23 @@ def test_stream_resends_the_vehicle_with_its_timing(flight: Path) -> None:
         hashlib.sha256(b"".join(mine)).digest()
         == hashlib.sha256(b"".join(d for _, d in got)).digest()
     )
+
+
+def test_mavlogdump_reads_our_tlogs(flight: Path) -> None:
+    """pymavlink's mavlogdump.py (what MAVProxy users dump logs with) reads both tlogs."""
+    import shutil
+    import subprocess
+    import sys
+
+    tool = shutil.which("mavlogdump.py") or str(Path(sys.executable).parent / "mavlogdump.py")
+    for name in ("vehicle.tlog", "controller.tlog"):
+        out = subprocess.run(
+            [sys.executable, tool, "--types", "ATTITUDE", str(flight / name)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert out.returncode == 0, out.stderr
+        n = sum(1 for line in out.stdout.splitlines() if "ATTITUDE" in line)
+        ours, _ = read_attitude(flight / name)
+        assert n == len(ours) > 1000, (name, n, len(ours))
