@@ -14,13 +14,16 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
 import math
 import socket
 import statistics
 import struct
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from quadmrac_offboard.offboard.demo import free_udp_port
 
@@ -56,6 +59,7 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="measurement length")
     args = ap.parse_args()
     port, client = free_udp_port(), free_udp_port()
+    report_path = Path(tempfile.mkdtemp()) / "report.json"
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
@@ -73,6 +77,8 @@ def main() -> None:
             "--clock",
             "realtime",
             "--quiet",
+            "--report",
+            str(report_path),
         ],
         stderr=subprocess.DEVNULL,
     )
@@ -120,6 +126,11 @@ def main() -> None:
     print(
         f"jitter |dt - 4 ms| as a Python reader sees it (after its wake-up): median "
         f"{statistics.median(jitter_ms):.3f} ms, p99 {p99:.3f} ms, max {jitter_ms[-1]:.3f} ms"
+    )
+    rep = json.loads(report_path.read_text())
+    print(
+        f"simulator: {rep['late_ticks']} ticks late by more than a tick, "
+        f"{rep['clock_slips']} clock slips (stalls over 250 ms)"
     )
     print(
         f"vehicle clock vs wall: {vehicle:.3f} s vs {wall:.3f} s, drift "

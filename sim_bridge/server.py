@@ -158,22 +158,38 @@ class SimServer:
         """Pack everything the autopilot queued and send it to every partner, several frames
         to a datagram as PX4 does (it fills a network buffer per loop): one system call and
         one wake-up of the client per instant instead of one per message."""
+        self._send_batches(self._pack_batches())
+
+    def _pack_batches(self) -> list[tuple[bytes, list[bytes]]]:
+        """The autopilot's queue packed: (datagram, its frames) up to DATAGRAM_MAX each."""
         if not self.ap.outbox:
-            return
-        targets = self._targets()
+            return []
         msgs, self.ap.outbox = self.ap.outbox, []
+        out: list[tuple[bytes, list[bytes]]] = []
         batch = bytearray()
+        frames: list[bytes] = []
         for m in msgs:
             raw = self.codec.pack(m)
             self.stats.tx_frames += 1
-            if self.tlog is not None:
-                self.tlog.write(raw)
             if len(batch) + len(raw) > DATAGRAM_MAX:
-                self._send(bytes(batch), targets)
-                batch.clear()
+                out.append((bytes(batch), frames))
+                batch = bytearray()
+                frames = []
             batch += raw
+            frames.append(raw)
         if batch:
-            self._send(bytes(batch), targets)
+            out.append((bytes(batch), frames))
+        return out
+
+    def _send_batches(self, batches: list[tuple[bytes, list[bytes]]]) -> None:
+        if not batches:
+            return
+        targets = self._targets()
+        for data, frames in batches:
+            self._send(data, targets)
+            if self.tlog is not None:
+                for raw in frames:
+                    self.tlog.write(raw)
 
     def _send(self, data: bytes, targets: list[Addr]) -> None:
         self.stats.tx_datagrams += 1
@@ -200,28 +216,37 @@ class SimServer:
         while not self._done.is_set():
             n += 1
             target = t0 + n * tick
+            # Instant n is computed before it is due (the physics up to it uses the
+            # setpoints already received, as it would after the deadline) and its telemetry
+            # packed, so at the deadline there is only a send: the work of an instant does
+            # not show up as jitter in its emission time.
+            goal = n * self.tick_steps
+            if goal > self.ap.steps:
+                self.ap.advance(goal - self.ap.steps)
+                self.stats.advances += 1
+                self._last_advance = time.monotonic()
+            batches = self._pack_batches()
             delay = target - time.perf_counter()
             if delay > 0.0015:
                 await asyncio.sleep(delay - 0.0012)
                 delay = target - time.perf_counter()
-            # epoll sleeps in whole milliseconds, so the last stretch is a nanosleep (the
-            # loop would only drain the socket at the tick anyway: a setpoint takes effect
-            # at the next tick either way) and the last 100 µs a spin. Sleeping instead of
-            # spinning the whole millisecond leaves the CPU to the client on 2 cores, and
-            # the scheduler favours a task that wakes from sleep: less jitter.
+            # epoll sleeps in whole milliseconds, so the last stretch is a nanosleep and the
+            # last 100 µs a spin. Sleeping instead of spinning the whole millisecond leaves
+            # the CPU to the client on 2 cores, and the scheduler favours a task that wakes
+            # from sleep: less jitter.
             if delay > 0.0002:
                 time.sleep(delay - 0.0001)  # noqa: ASYNC251 - deliberate, see above
             while time.perf_counter() < target:
                 pass
+            self._send_batches(batches)
             behind = time.perf_counter() - target
             if behind > tick:
                 self.stats.late_ticks += 1
             if behind > 0.25:  # stalled (swapped out, stopped in a debugger): slip, no burst
                 self.stats.clock_slips += 1
                 t0 += behind
-            goal = n * self.tick_steps
-            if goal > self.ap.steps:
-                self._advance(goal - self.ap.steps)
+            if self._finished():
+                self._done.set()
             await asyncio.sleep(0)  # let received datagrams in
 
     async def _lockstep_idle(self) -> None:
