@@ -55,6 +55,7 @@ from quadmrac_offboard.mavlink.tlog_reader import (
     payload_of,
     read_tlog,
 )
+from quadmrac_offboard.offboard.plots import _save
 
 GAP_S = 1.0  # a longer hole in the attitude stream resynchronises the reference models
 LOW_RATE_HZ = 30.0  # below this the summary warns that Θ̂ is indicative only
@@ -400,15 +401,6 @@ def replay_plots(rows: list[list[float]], out: Path) -> list[Path]:
     fig.suptitle("Replay: adaptive parameter estimates")
     files.append(_save(fig, out / "replay_theta_hat.png"))
     return files
-
-
-def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
 
 
 def run_replay(

@@ -196,10 +196,14 @@ class SimServer:
         for a in targets:
             self.endpoint.send(data, a)
 
-    def _advance(self, n: int) -> None:
+    def _step(self, n: int) -> None:
+        """Physics forward n steps (telemetry queued, not sent)."""
         self.ap.advance(n)
         self.stats.advances += 1
         self._last_advance = time.monotonic()
+
+    def _advance(self, n: int) -> None:
+        self._step(n)
         self.flush()
         if self._finished():
             self._done.set()
@@ -222,9 +226,7 @@ class SimServer:
             # not show up as jitter in its emission time.
             goal = n * self.tick_steps
             if goal > self.ap.steps:
-                self.ap.advance(goal - self.ap.steps)
-                self.stats.advances += 1
-                self._last_advance = time.monotonic()
+                self._step(goal - self.ap.steps)
             batches = self._pack_batches()
             delay = target - time.perf_counter()
             if delay > 0.0015:

@@ -3,7 +3,6 @@ through the controller's step function, and `--stream` re-sending a recorded veh
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import socket
@@ -20,6 +19,7 @@ from quadmrac_offboard.cli import main
 from quadmrac_offboard.config import bundled_config_path, load_config
 from quadmrac_offboard.mavlink.codec import MavCodec, frame_crc
 from quadmrac_offboard.mavlink.tlog_reader import payload_of, read_attitude, read_tlog
+from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import COLUMNS, replay_records, stream
 
 T0 = 1_765_000_000_000_000  # a 2025 timestamp (µs)
@@ -119,8 +119,8 @@ def test_replay_of_our_flight_reproduces_its_commands(flight: Path, tmp_path: Pa
         + ["--quiet"]
     )
     assert rc == 0
-    got = _csv(out / "replay.csv")
-    flown = _csv(flight / "trace.csv")
+    got = read_trace(out / "replay.csv")
+    flown = read_trace(flight / "trace.csv")
     n = len(flown["t"])
     assert len(got["t_s"]) >= n
     assert np.allclose(got["t_s"][:n], flown["t"], atol=1e-9)
@@ -133,12 +133,6 @@ def test_replay_of_our_flight_reproduces_its_commands(flight: Path, tmp_path: Pa
     assert s["vehicle"] == {"sysid": 1, "compid": 1} and s["attitude_rate_hz"] == 250.0
     for f in ("replay_attitude.png", "replay_commands.png", "replay_theta_hat.png"):
         assert (out / f).stat().st_size > 0
-
-
-def _csv(path: Path) -> dict[str, np.ndarray]:
-    rows = list(csv.reader(path.open()))
-    a = np.array(rows[1:], dtype=float)
-    return {h: a[:, i] for i, h in enumerate(rows[0])}
 
 
 def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: Path) -> None:

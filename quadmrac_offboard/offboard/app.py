@@ -75,11 +75,15 @@ class FlyApp:
         if not msgs or self.vehicle is None:
             return
         for m in msgs:
-            raw = self.codec.pack(m)
-            if self.tlog is not None:
-                self.tlog.write(raw)
-            self.endpoint.send(raw, self.vehicle)
-            self.tx += 1
+            self.endpoint.send(self._pack(m), self.vehicle)
+
+    def _pack(self, m: Any) -> bytes:
+        """One outgoing frame, logged and counted."""
+        raw = self.codec.pack(m)
+        if self.tlog is not None:
+            self.tlog.write(raw)
+        self.tx += 1
+        return raw
 
     def _send_gcs(self) -> None:
         """What the session queued for ground stations, to every other peer heard in the
@@ -91,12 +95,9 @@ class FlyApp:
         now = time.monotonic()
         peers = [a for a, seen in self.gcs_peers.items() if now - seen < 10.0 and a != self.vehicle]
         for m in msgs:
-            raw = self.codec.pack(m)
-            if self.tlog is not None:
-                self.tlog.write(raw)
+            raw = self._pack(m)
             for a in peers:
                 self.endpoint.send(raw, a)
-            self.tx += 1
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
         t_in = time.perf_counter()

@@ -83,6 +83,8 @@ class MavsdkFlyApp(FlyApp):
         self.loop: asyncio.AbstractEventLoop | None = None
         self.calls = 0
         self._hb_t = 0.0
+        self._attitude_cls: Any = None
+        self._attitude_rate_cls: Any = None
         self.call_errors: dict[str, int] = {}
 
     # ------------------------------------------------------------------ MAVSDK -> session
@@ -149,28 +151,17 @@ class MavsdkFlyApp(FlyApp):
         for m in msgs:
             self.tx += 1
             kind = m.get_type()
-            if kind == "SET_ACTUATOR_CONTROL_TARGET":
-                self._setpoint("set_actuator_control", m)
-            elif kind == "SET_ATTITUDE_TARGET":
+            if kind == "SET_ATTITUDE_TARGET":
                 self._setpoint("set_attitude_rate" if m.type_mask & 128 else "set_attitude", m)
             elif kind == "COMMAND_LONG":
                 self._command(m)
             # HEARTBEAT: MAVSDK sends its own; diagnostics: not on this transport
 
     def _setpoint(self, call: str, m: Any) -> None:
-        from mavsdk.plugins.offboard import (
-            ActuatorControl,
-            ActuatorControlGroup,
-            Attitude,
-            AttitudeRate,
-        )
-
+        # The setpoint classes, imported once in run(): this is the 250 Hz path.
+        Attitude, AttitudeRate = self._attitude_cls, self._attitude_rate_cls
         try:
-            if call == "set_actuator_control":
-                self.offboard.set_actuator_control(
-                    ActuatorControl([ActuatorControlGroup([float(v) for v in m.controls])])
-                )
-            elif call == "set_attitude_rate":
+            if call == "set_attitude_rate":
                 self.offboard.set_attitude_rate(
                     AttitudeRate(
                         math.degrees(m.body_roll_rate),
@@ -239,9 +230,10 @@ class MavsdkFlyApp(FlyApp):
     async def run(self) -> dict[str, Any]:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.plugins.action import Action
-        from mavsdk.plugins.offboard import Offboard
+        from mavsdk.plugins.offboard import Attitude, AttitudeRate, Offboard
         from mavsdk.plugins.telemetry import Telemetry
 
+        self._attitude_cls, self._attitude_rate_cls = Attitude, AttitudeRate
         self.loop = asyncio.get_running_loop()
         loop = self.loop
         host, port = self.addr
