@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,15 +74,33 @@ def _add_signing(p: argparse.ArgumentParser) -> None:
     p.add_argument("--require-signing", action="store_true", help="drop unsigned frames (counted)")
 
 
+def _profile(args: argparse.Namespace) -> Any:
+    """--faults FILE as a FaultProfile (None without the flag)."""
+    if not getattr(args, "faults", None):
+        return None
+    from quadmrac_offboard.faults.profile import load_profile
+
+    return load_profile(args.faults)
+
+
+def _add_faults(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--faults", default=None, metavar="PROFILE", help=f"fault profile TOML: {what}")
+
+
 def _sim(args: argparse.Namespace) -> int:
-    import asyncio
-    import json
 
     from quadmrac_offboard.config import load_config
     from quadmrac_offboard.mavlink.udp import parse_hostport
     from sim_bridge.server import SimServer
 
     cfg = load_config(args.config)
+    profile = _profile(args)
+    if profile is not None and profile.has_link_faults:
+        print(
+            f"quadmrac sim: {args.faults}: the link faults are applied by the controller "
+            "(fly --faults) or the proxy (quadmrac faults), not here",
+            file=sys.stderr,
+        )
     try:
         bind = parse_hostport(args.bind, "--bind")
         remote = None if args.remote == "none" else parse_hostport(args.remote, "--remote")
@@ -93,6 +112,7 @@ def _sim(args: argparse.Namespace) -> int:
             backend=args.backend,
             tlog=args.tlog,
             duration_s=args.duration,
+            faults=profile,
             **_signing(args),
         )
     except ValueError as exc:
@@ -103,18 +123,30 @@ def _sim(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
 
-    async def serve() -> dict[str, object]:
-        import signal
+    return _serve(server.run, server.stop, f"--bind {args.bind}", args)
 
+
+def _serve(
+    run: Callable[[], Awaitable[dict[str, Any]]],
+    stop: Callable[[], None],
+    where: str,
+    args: argparse.Namespace,
+) -> int:
+    """Run a service until it ends or SIGINT/SIGTERM; print (or --report) its report."""
+    import asyncio
+    import json
+    import signal
+
+    async def serve() -> dict[str, Any]:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
-            loop.add_signal_handler(sig, server.stop)
-        return await server.run()
+            loop.add_signal_handler(sig, stop)
+        return await run()
 
     try:
         report = asyncio.run(serve())
     except OSError as exc:
-        raise QuadmracError(f"--bind {args.bind}: {exc.strerror or exc}") from None
+        raise QuadmracError(f"{where}: {exc.strerror or exc}") from None
     text = json.dumps(report, indent=2)
     if args.report:
         Path(args.report).write_text(text + "\n")
@@ -133,11 +165,27 @@ def _fly(args: argparse.Namespace) -> int:
     if args.output:
         overrides["offboard"] = {"output": args.output}
     cfg = load_config(args.config, overrides or None)
+    profile = _profile(args)
     app_cls: Any = FlyApp
+    extra: dict[str, Any] = {}
+    if profile is not None:
+        if profile.has_vehicle_faults:
+            print(
+                f"quadmrac fly: {args.faults}: its sensor and plant faults are applied by "
+                "the simulator (sim --faults), not here",
+                file=sys.stderr,
+            )
+        extra["link_faults"] = profile
     if args.transport == "mavsdk":
         from quadmrac_offboard.offboard.mavsdk_link import MavsdkFlyApp
 
         app_cls = MavsdkFlyApp
+        if profile is not None and profile.has_link_faults:
+            raise QuadmracError(
+                "--faults with --transport mavsdk: MAVSDK owns its socket; put the proxy "
+                "(quadmrac faults --profile FILE) between it and the vehicle instead"
+            )
+        extra = {}
     try:
         app = app_cls(
             cfg,
@@ -146,6 +194,7 @@ def _fly(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             progress=not args.quiet,
             **_signing(args),
+            **extra,
         )
     except ValueError as exc:
         raise QuadmracError(str(exc)) from None
@@ -185,6 +234,58 @@ def _replay(args: argparse.Namespace) -> int:
     return run_replay(cfg, args.file, Path(args.out), args.sysid, args.quiet, args.reference)
 
 
+def _faults(args: argparse.Namespace) -> int:
+    if args.faults_command == "report":
+        from quadmrac_offboard.faults.report import run_report
+
+        return run_report(args)
+    if not args.profile:
+        raise QuadmracError("faults needs --profile FILE (the proxy) or the report subcommand")
+
+    from quadmrac_offboard.faults.profile import load_profile
+    from quadmrac_offboard.faults.runtime import FaultProxy
+    from quadmrac_offboard.mavlink.udp import parse_hostport
+
+    profile = load_profile(args.profile)
+    if args.seed is not None:
+        import dataclasses
+
+        profile = dataclasses.replace(profile, seed=args.seed)
+    try:
+        proxy = FaultProxy(
+            profile,
+            vehicle_side=parse_hostport(args.listen, "--listen"),
+            controller=parse_hostport(args.controller, "--controller"),
+            vehicle=parse_hostport(args.vehicle, "--vehicle") if args.vehicle else None,
+            controller_side=(
+                parse_hostport(args.controller_side, "--controller-side")
+                if args.controller_side
+                else ("127.0.0.1", 0)
+            ),
+        )
+    except ValueError as exc:
+        raise QuadmracError(str(exc)) from None
+    if profile.has_vehicle_faults:
+        print(
+            f"quadmrac faults: {args.profile}: sensor and plant faults are the simulator's "
+            "(sim --faults); the proxy applies the link part",
+            file=sys.stderr,
+        )
+
+    async def run() -> dict[str, Any]:
+        await proxy.start()
+        print(
+            f"quadmrac faults: profile {profile.name} (seed {profile.seed}); vehicle side "
+            f"{args.listen}, controller {args.controller} from "
+            f"{proxy.controller_ep.local[0]}:{proxy.controller_ep.local[1]}; Ctrl-C to stop",
+            file=sys.stderr,
+            flush=True,
+        )
+        return await proxy.run(args.duration)
+
+    return _serve(run, proxy.stop, f"--listen {args.listen}", args)
+
+
 def _demo(args: argparse.Namespace) -> int:
     from quadmrac_offboard.offboard.demo import run_demo
 
@@ -217,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--report", default=None, help="write the end-of-run report (JSON) here")
     s.add_argument("--quiet", action="store_true", help="do not print the report")
     _add_signing(s)
+    _add_faults(s, "its sensor and plant faults")
     s.set_defaults(func=_sim)
     f = sub.add_parser("fly", help="the MRAC offboard controller over MAVLink")
     f.add_argument(
@@ -233,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--trace", default=None, help="write the per-sample trace (CSV) here")
     f.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_signing(f)
+    _add_faults(f, "its link faults, on this controller's socket")
     f.set_defaults(func=_fly)
     rp = sub.add_parser(
         "replay", help="run a tlog through the MRAC (--out) or re-send it as a vehicle (--stream)"
@@ -263,7 +366,44 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--duration", type=float, default=None, help="flight seconds")
     d.add_argument("--no-compare", action="store_true", help="skip the batch-run comparison")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_faults(d, "link faults on the controller, sensor/plant faults in the simulator")
     d.set_defaults(func=_demo)
+    fa = sub.add_parser(
+        "faults", help="fault injection: a faulty UDP proxy (--profile), or the fault report"
+    )
+    fa.add_argument("--profile", default=None, help="fault profile TOML (configs/faults/)")
+    fa.add_argument(
+        "--listen",
+        default="127.0.0.1:14540",
+        help="HOST:PORT the vehicle sends to (PX4 SITL's offboard link: 14540)",
+    )
+    fa.add_argument(
+        "--controller", default="127.0.0.1:14541", help="HOST:PORT the controller listens on"
+    )
+    fa.add_argument(
+        "--controller-side",
+        default=None,
+        help="local HOST:PORT facing the controller (default: a free loopback port)",
+    )
+    fa.add_argument("--vehicle", default=None, help="HOST:PORT of the vehicle, to speak first")
+    fa.add_argument("--seed", type=int, default=None, help="override the profile's seed")
+    fa.add_argument("--duration", type=float, default=None, help="stop after S wall seconds")
+    fa.add_argument("--report", default=None, help="write the link statistics (JSON) here")
+    fa.add_argument("--quiet", action="store_true", help="do not print the statistics")
+    fsub = fa.add_subparsers(dest="faults_command")
+    fr = fsub.add_parser("report", help="the fault matrix: profiles x update laws")
+    fr.add_argument("--out", required=True, help="output directory")
+    fr.add_argument("--config", default=None, help="experiment TOML (default: demo.toml)")
+    fr.add_argument("--duration", type=float, default=30.0, help="flight seconds per run")
+    fr.add_argument(
+        "--laws",
+        default=None,
+        help="comma-separated laws, NAME or NAME@GAMMA_SCALE (default: the six, and plain "
+        "MRAC and smooth dead-zone at Γ/5)",
+    )
+    fr.add_argument("--jobs", type=int, default=2, help="worker processes")
+    fr.add_argument("--quiet", action="store_true", help="no progress bar")
+    fa.set_defaults(func=_faults)
     return p
 
 

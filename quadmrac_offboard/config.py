@@ -72,6 +72,19 @@ class MracConfig:
     u_limit: tuple[float, ...] = param(
         (50.0, 50.0, 5.0), unit="N, N, N·m", doc="|u| limit per axis", gt=0, length=3
     )
+    leakage: Literal["explicit", "implicit"] = param(
+        "explicit",
+        doc="integration of the leakage -kΘ̂ of σ-mod (k = Γσ) and e-mod (k = Γσ|eᵀPB|): "
+        "explicit Euler (the paper's digital form; unstable once kh > 2) or implicit "
+        "(stable for any kh; the same law as h -> 0)",
+    )
+    adapt_dt_max_s: float = param(
+        0.0,
+        unit="s",
+        doc="longest interval one adaptation step integrates (0: no limit). Online, after "
+        "lost samples: the reference model integrates the whole gap, Θ̂ at most this",
+        ge=0,
+    )
 
 
 @dataclass(frozen=True)
@@ -281,6 +294,12 @@ class OffboardConfig:
     )
     loss_policy: Literal["hold_last", "level_hover", "stop"] = param(
         "hold_last", doc="what to send while telemetry is lost"
+    )
+    failsafe_recovery: Literal["end", "resume"] = param(
+        "end",
+        doc="when the vehicle leaves OFFBOARD in flight (its offboard-loss failsafe): end "
+        "the flight, or resume: stream level-hover setpoints for prestream_s, ask for "
+        "OFFBOARD again and fly on with the adaptation state kept",
     )
     dt_min_s: float = param(0.0005, unit="s", doc="smallest accepted sample interval", gt=0)
     dt_max_s: float = param(0.05, unit="s", doc="largest interval integrated in one step", gt=0)

@@ -33,6 +33,7 @@ from sim_bridge.inner_loops import (
     SP_RATES,
 )
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, PlantBackend
+from sim_bridge.vehicle_faults import VehicleFaults
 
 # PX4 main modes and AUTO sub modes (custom_mode = main << 16 | sub << 24).
 MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
@@ -91,6 +92,17 @@ FIXED_STREAMS = {
 MAX_RATE_HZ = 1000.0
 STREAM_GAP_S = 0.5  # a gap longer than this breaks the "≥ 2 Hz" setpoint stream
 STREAM_MIN_S = 1.0  # the stream must have run this long before OFFBOARD is accepted
+# Streams that carry the state estimate: an estimator dropout (a sensor fault) stops them.
+STATE_STREAMS = frozenset(
+    {
+        tm.ATTITUDE,
+        tm.ATTITUDE_QUATERNION,
+        tm.LOCAL_POSITION_NED,
+        tm.GLOBAL_POSITION_INT,
+        tm.ALTITUDE,
+        tm.HIGHRES_IMU,
+    }
+)
 
 
 @dataclass
@@ -114,8 +126,12 @@ def _finite(*vals: float) -> bool:
 class Autopilot:
     """The vehicle's logic over a :class:`PlantBackend`; no sockets, no wall clock."""
 
-    def __init__(self, cfg: ExperimentConfig, plant: PlantBackend) -> None:
+    def __init__(
+        self, cfg: ExperimentConfig, plant: PlantBackend, faults: VehicleFaults | None = None
+    ) -> None:
         self.cfg = cfg
+        self.faults = faults if faults is not None and not faults.empty else None
+        self.failsafes: list[dict[str, Any]] = []  # each offboard-loss failsafe, timed
         self.v = cfg.vehicle
         self.plant = plant
         self.dt = plant.dt
@@ -291,10 +307,30 @@ class Autopilot:
                 ok = False
                 self._crash()
             self.steps += m
+            if self.faults is not None and self.armed:
+                self._plant_events()
             self._battery(m * self.dt)
             self._supervise(m * self.dt)
             self._emit_due()
         return ok
+
+    def flight_t(self) -> float:
+        """Seconds since arming (-1 while disarmed): the clock of sensor and plant faults."""
+        return self.now - self.armed_at_s if self.armed else -1.0
+
+    def _plant_events(self) -> None:
+        assert self.faults is not None
+        t = self.flight_t()
+        for e in self.faults.events_due(t):
+            try:
+                self.plant.set_physical(e.parameter, e.value)
+            except ValueError as exc:
+                self._event("fault", f"plant fault refused: {exc}"[:50], SEV_WARNING)
+                continue
+            self.faults.applied.append(
+                {"t_s": round(t, 4), "parameter": e.parameter, "value": e.value}
+            )
+            self._event("fault", f"Fault: {e.parameter} = {e.value:g}", SEV_WARNING)
 
     def _crash(self) -> None:
         self.armed = False
@@ -304,9 +340,12 @@ class Autopilot:
 
     def _emit_due(self) -> None:
         """Queue every stream due at this instant: the heartbeat first, then EMIT_ORDER."""
+        f = self.faults
+        drop = f is not None and f.dropped(self.steps, self.flight_t())
         for mid in (tm.HEARTBEAT, *tm.EMIT_ORDER):
             if self.intervals.get(mid) and self.next_due.get(mid, 0) <= self.steps:
-                self.outbox.append(self.make_message(mid))
+                if not (drop and mid in STATE_STREAMS):
+                    self.outbox.append(self.make_message(mid))
                 self.next_due[mid] = self._next_slot(mid)
 
     def _default_rate(self, mid: int) -> float:
@@ -344,6 +383,8 @@ class Autopilot:
         if mid == tm.HEARTBEAT:
             return self._heartbeat_msg()
         meas = self.plant.measurement()
+        if self.faults is not None:
+            meas = self.faults.measurement(self.steps, self.flight_t(), meas)
         if mid == tm.ATTITUDE:
             return tm.attitude(self.mav, self.t_ms(), meas)
         if mid == tm.ATTITUDE_QUATERNION:
@@ -441,6 +482,14 @@ class Autopilot:
     def _offboard_lost(self) -> None:
         act = int(self.params.value("COM_OBL_RC_ACT"))
         name, mode = LOSS_ACTIONS.get(act, LOSS_ACTIONS[0])
+        self.failsafes.append(
+            {
+                "t_s": self.now,  # not rounded: age > timeout holds exactly as tested
+                "last_setpoint_s": self.offboard_sp.t_s,
+                "timeout_s": float(self.params.value("COM_OF_LOSS_T")),
+                "action": name,
+            }
+        )
         self._event("offboard_lost", f"Failsafe: offboard lost, activating {name}", SEV_CRITICAL)
         self.hold_z = max(0.0, float(self.plant.truth()[6]))
         self.hold_psi = float(self.plant.truth()[4])
@@ -472,6 +521,8 @@ class Autopilot:
         # A new flight: the plant restarts from the configured initial state on a fresh
         # random stream, as a batch run with this seed does (flight n: stream n - 1).
         self.plant.reset(self.flights - 1)
+        if self.faults is not None:
+            self.faults.on_arm(self.flights - 1)
         self._event("armed", "Armed by external command")
         self._heartbeat()
         # The flight's first sample, at its t = 0, so a controller's first step sees it.

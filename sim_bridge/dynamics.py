@@ -46,8 +46,14 @@ N_X = 12
     PL_LY,  # l/Jy
     PL_IZ,  # 1/Jz
     PL_IM,  # 1/m
-) = range(24)
-N_PL = 24
+    # Rotor efficiencies (1 = nominal): a damaged rotor makes η ϖ² of thrust and torque,
+    # which the mixing (8) does not know (a fault, not a model change).
+    PL_ETA1,
+    PL_ETA2,
+    PL_ETA3,
+    PL_ETA4,
+) = range(28)
+N_PL = 28
 
 MODEL_FULL = 0  # (9)-(12) driven through the rotor mixing (8), limits and optional lag
 MODEL_DECENTRALIZED = 1  # (18)-(20): u goes straight in, no gyroscopic term, no limits
@@ -136,10 +142,10 @@ def derivatives(
             w4 = w_cmd[3]
         b = p[PL_B]
         k = p[PL_KAPPA]
-        q1 = w1 * w1
-        q2 = w2 * w2
-        q3 = w3 * w3
-        q4 = w4 * w4
+        q1 = p[PL_ETA1] * w1 * w1
+        q2 = p[PL_ETA2] * w2 * w2
+        q3 = p[PL_ETA3] * w3 * w3
+        q4 = p[PL_ETA4] * w4 * w4
         f = b * (q1 + q2 + q3 + q4)
         tx = b * (q4 - q2)
         ty = b * (q3 - q1)
@@ -254,6 +260,7 @@ def plant_vector(
     p[PL_MODEL] = MODEL_FULL if model == "full" else MODEL_DECENTRALIZED
     p[PL_GYRO] = 1.0 if gyroscopic else 0.0
     p[PL_GROUND] = 1.0 if ground else 0.0
+    p[PL_ETA1 : PL_ETA4 + 1] = 1.0
     refresh_derived(p)
     return p
 

@@ -107,6 +107,7 @@ class JsbsimPlant:
         self.rx = -np.array(xs) * 0.0254
         self.ry = np.array(ys) * 0.0254
         self._settle()
+        self.eta = np.ones(4)  # rotor efficiencies (faults)
         self.throttle_grid, self.thrust_curve, self.kappa = self._thrust_curve()
         self.f_rotor_max = float(self.thrust_curve[-1])
         # u -> rotor thrusts, in the paper's convention so that the two backends take the
@@ -211,7 +212,8 @@ class JsbsimPlant:
         t = self.unmix @ self.u
         np.clip(t, 0.0, self.f_rotor_max, out=t)
         self.t_cmd[:] = t
-        self._throttles(np.interp(t, self.thrust_curve, self.throttle_grid))
+        # A damaged rotor (efficiency η) gives η of the thrust its throttle should give.
+        self._throttles(np.interp(t * self.eta, self.thrust_curve, self.throttle_grid))
 
     def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
         self._sp[:] = sp[:N_SP]
@@ -247,6 +249,9 @@ class JsbsimPlant:
         return self.mass * self.cfg.plant.g_mps2
 
     def set_physical(self, name: str, value: float) -> None:
+        if name.startswith("motor") and name.endswith("_efficiency") and name[5:6] in "1234":
+            self.eta[int(name[5]) - 1] = value
+            return
         raise ValueError(
             f"the jsbsim backend takes {name} from the F450's Mass.xml; it cannot change in flight"
         )

@@ -18,6 +18,7 @@ from sim_bridge.dynamics import (
     MODEL_DECENTRALIZED,
     N_X,
     PL_B,
+    PL_ETA1,
     PL_G,
     PL_JX,
     PL_JY,
@@ -81,7 +82,8 @@ class PlantBackend(Protocol):
         """Thrust that balances the weight (N)."""
 
     def set_physical(self, name: str, value: float) -> None:
-        """Change a physical parameter in flight (mass_kg, jx_kgm2, jy_kgm2, jz_kgm2)."""
+        """Change a physical parameter in flight (mass_kg, jx_kgm2, jy_kgm2, jz_kgm2,
+        motorN_efficiency for N = 1..4); ValueError if this backend cannot."""
 
 
 def plant_from_config(p: PlantConfig) -> np.ndarray:
@@ -245,8 +247,11 @@ class PaperPlant:
 
     def set_physical(self, name: str, value: float) -> None:
         idx = {"mass_kg": PL_MASS, "jx_kgm2": PL_JX, "jy_kgm2": PL_JY, "jz_kgm2": PL_JZ}
+        idx.update({f"motor{i + 1}_efficiency": PL_ETA1 + i for i in range(4)})
         if name not in idx:
-            raise KeyError(name)
+            raise ValueError(f"unknown physical parameter {name!r}; known: {sorted(idx)}")
+        if name.endswith("_efficiency") and self.pl[PL_MODEL] == MODEL_DECENTRALIZED:
+            raise ValueError(f"{name}: the decentralized model (18)-(20) has no rotors")
         self.pl[idx[name]] = value
         refresh_derived(self.pl)
         self.il[IL_LAMBDA : IL_LAMBDA + 3] = control_effectiveness(self.pl)

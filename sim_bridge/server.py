@@ -22,11 +22,13 @@ from pathlib import Path
 from typing import Any
 
 from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.faults.profile import FaultProfile
 from quadmrac_offboard.mavlink.codec import MavCodec, Signing
 from quadmrac_offboard.mavlink.tlog import TlogWriter
 from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
+from sim_bridge.vehicle_faults import VehicleFaults
 
 SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
 PEER_EXPIRY_S = 10.0
@@ -86,13 +88,18 @@ class SimServer:
         tick_s: float = 0.001,
         signing: Signing | None = None,
         require_signed: bool = False,
+        faults: FaultProfile | None = None,
     ) -> None:
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"--clock: expected realtime or lockstep, got {clock!r}")
         self.cfg = cfg
         self.plant = make_plant(cfg, backend)
         warm_up(self.plant)
-        self.ap = Autopilot(cfg, self.plant)
+        self.vehicle_faults = (
+            VehicleFaults(faults.sensor, faults.plant, faults.seed) if faults is not None else None
+        )
+        self.fault_profile = faults.name if faults is not None else None
+        self.ap = Autopilot(cfg, self.plant, self.vehicle_faults)
         self.codec = MavCodec(
             cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
         )
@@ -320,6 +327,9 @@ class SimServer:
             "handled": dict(ap.handled),
             "events": [{"t_s": round(e.t_s, 4), "kind": e.kind, "text": e.text} for e in ap.events],
             "flights": ap.flights,
+            "failsafes": ap.failsafes,
+            "fault_profile": self.fault_profile,
+            "vehicle_faults": None if self.vehicle_faults is None else self.vehicle_faults.report(),
             "armed": ap.armed,
             "mode": ap.mode_name,
         }

@@ -42,7 +42,11 @@ def test_gcs_tunes_and_watches_the_controller(tmp_path: Path) -> None:
     sim = SimProcess(tmp_path)
     summary = tmp_path / "summary.json"
     cfg = tmp_path / "fly.toml"  # the demo's 250 Hz controller, without lockstep's busy poll
-    cfg.write_text(f'extends = "{REPO / "configs" / "demo.toml"}"\n[offboard]\nbusy_poll_s = 0.0\n')
+    # Explicit leakage: the Γσh rule below guards that integration (implicit needs none).
+    cfg.write_text(
+        f'extends = "{REPO / "configs" / "demo.toml"}"\n[offboard]\nbusy_poll_s = 0.0\n'
+        '[mrac]\nleakage = "explicit"\n'
+    )
     fly = subprocess.Popen(
         [sys.executable, "-m", "quadmrac_offboard.cli", "fly"]
         + ["--connect", f"udpin:127.0.0.1:{sim.client_port}", "--duration", "10"]

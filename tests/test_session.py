@@ -220,6 +220,67 @@ def test_link_loss_holds_then_resynchronises(cfg: ExperimentConfig) -> None:
     lp.run(0.2)
     assert "link_recovered" in [e["kind"] for e in lp.s.events]
     assert lp.s.losses == 1 and 0.3 < lp.s.lost_s < 0.6
+    # Back, but the vehicle's mode is unknown (a failsafe's mode change could have been
+    # lost with the link): it controls with Θ̂ frozen until a heartbeat says OFFBOARD.
+    assert lp.s.frozen and np.array_equal(lp.s.ctrl.theta_hat, theta_before)
+    lp.run(1.0)  # the vehicle's 1 Hz heartbeat
+    assert "offboard_confirmed" in [e["kind"] for e in lp.s.events]
+    assert not lp.s.frozen
     assert not np.array_equal(lp.s.ctrl.theta_hat, theta_before)  # and adapts again
     lp.until_done()
     assert lp.s.phase == Phase.DONE
+
+
+def test_a_lost_arm_ack_does_not_starve_the_offboard_stream(cfg: ExperimentConfig) -> None:
+    """Found by the fault suite: the controller was silent until the arm ACK, so a lost
+    ACK left the vehicle 1 s without setpoints and its failsafe fired before the retry."""
+    lp = Loop(cfg, duration=2.0)
+    dropped = [0]
+
+    def drop_first_arm_ack(fr: Frame) -> Frame | None:
+        m = fr.msg
+        if m.get_type() == "COMMAND_ACK" and m.command == 400 and not dropped[0]:
+            dropped[0] = 1
+            return None
+        return fr
+
+    lp.to_ctrl = drop_first_arm_ack
+    lp.until_done()
+    assert dropped[0] == 1 and lp.s.phase == Phase.DONE, lp.s.error
+    assert "offboard_lost" not in [e.kind for e in lp.ap.events]
+    assert lp.s.samples == 500  # the whole 2 s flight, started after the retried ACK
+
+
+def _cut(lp: Loop, seconds: float) -> None:
+    """Nothing passes either way for ``seconds``."""
+    lp.to_ctrl = lambda f: None
+    lp.to_vehicle = lambda f: None
+    lp.run(seconds)
+    lp.to_ctrl = lambda f: f
+    lp.to_vehicle = lambda f: f
+
+
+@pytest.mark.parametrize("recovery", ["end", "resume"])
+def test_failsafe_recovery_after_an_outage(cfg: ExperimentConfig, recovery: str) -> None:
+    cfg = cfg.replace(offboard__failsafe_recovery=recovery)
+    lp = Loop(cfg, duration=6.0)
+    while lp.s.phase != Phase.FLY:
+        lp.turn()
+    lp.run(1.0)
+    theta = lp.s.ctrl.theta_hat.copy()
+    _cut(lp, 1.6)  # > COM_OF_LOSS_T = 1 s: the vehicle fails safe to Position
+    assert [e.kind for e in lp.ap.events].count("offboard_lost") == 1
+    assert lp.s.losses == 1 and np.array_equal(lp.s.ctrl.theta_hat, theta)
+    lp.until_done()
+    kinds = [e["kind"] for e in lp.s.events]
+    assert "left_offboard" in kinds and lp.s.phase == Phase.DONE, lp.s.error
+    if recovery == "end":
+        assert lp.s.recoveries == 0 and lp.s.samples < 2.7 * 250
+    else:
+        # Level hover for prestream_s, OFFBOARD again, and the flight flown to its end
+        # with the Θ̂ it had (frozen through the gap, adapting after).
+        assert lp.s.recoveries == 1 and "offboard_resumed" in kinds
+        modes = [e.text for e in lp.ap.events if e.kind == "mode"]
+        assert modes.count("Mode OFFBOARD") == 2
+        assert lp.s.trace[-1][0] > 5.9
+        assert not np.array_equal(lp.s.ctrl.theta_hat, theta)

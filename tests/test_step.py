@@ -88,3 +88,33 @@ def test_set_law_checks(paper_cfg) -> None:  # type: ignore[no-untyped-def]
         c.set_law("fast")
     with pytest.raises(ValueError, match="sigma"):
         c.set_law("emod", sigma=-1.0)
+
+
+def _emod_under_large_error(paper_cfg, leakage: str, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Θ̂ of roll over 2 s with the roll rate held 2 rad/s off the reference model (a failed
+    rotor's transient does this) and the regressor θ̇ψ̇ = 1: eᵀPB ≈ 0.63 · 2, so e-mod's
+    leakage k = Γσ|eᵀPB| ≈ 1200 /s and kh ≈ 4.8 at 250 Hz (explicit Euler needs kh < 2)."""
+    cfg = paper_cfg.replace(mrac__law="emod", mrac__leakage=leakage)
+    ctrl = MracController(vectors(cfg))
+    meas = np.array([0.6, 2.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0])
+    ctrl.reset(np.zeros(8))
+    out = []
+    for _ in range(round(2.0 / h)):
+        ctrl.step(meas, np.zeros(4), h)
+        out.append(ctrl.theta_hat[0])
+    return np.array(out)
+
+
+def test_implicit_leakage_is_stable_where_explicit_euler_is_not(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    explicit = _emod_under_large_error(paper_cfg, "explicit", 0.004)
+    implicit = _emod_under_large_error(paper_cfg, "implicit", 0.004)
+    # Explicit Euler at 250 Hz: kh > 2, Θ̂ flips sign each step with growing size.
+    assert not np.all(np.isfinite(explicit)) or np.abs(explicit).max() > 1e6
+    # Implicit: bounded, settled at the law's equilibrium Θ̂ = Φ eᵀPB / (σ|eᵀPB|) = ±Φ/σ.
+    assert np.all(np.isfinite(implicit)) and np.abs(implicit).max() <= 1.0 / 0.1 + 1e-6
+    assert abs(abs(implicit[-1]) - 10.0) < 0.05
+    # At the paper's 5 kHz (kh ≈ 0.24) both converge to the same equilibrium; they differ
+    # in the first few steps of the transient only.
+    a = _emod_under_large_error(paper_cfg, "explicit", 0.0002)
+    b = _emod_under_large_error(paper_cfg, "implicit", 0.0002)
+    assert np.all(np.isfinite(a)) and np.max(np.abs(a - b)[500:]) < 1e-6

@@ -27,6 +27,7 @@ from quadmrac_offboard.control.layout import (
     AXES,
     N_ALTP,
     N_AXP,
+    P_ADAPT_DT_MAX,
     P_AM00,
     P_AM01,
     P_AM10,
@@ -41,6 +42,7 @@ from quadmrac_offboard.control.layout import (
     P_KX0,
     P_KX1,
     P_LAW,
+    P_LEAK_IMPLICIT,
     P_PB0,
     P_PB1,
     P_SIGMA,
@@ -90,6 +92,8 @@ def axis_vector(
     theta_max: float,
     eps: float,
     u_limit: float,
+    adapt_dt_max: float = 0.0,
+    leak_implicit: bool = False,
 ) -> np.ndarray:
     """One row of the per-axis parameter matrix."""
     v = np.zeros(N_AXP)
@@ -108,6 +112,8 @@ def axis_vector(
     v[P_BM0], v[P_BM1] = design.bm
     v[P_U_MIN] = -u_limit
     v[P_U_MAX] = u_limit
+    v[P_ADAPT_DT_MAX] = adapt_dt_max
+    v[P_LEAK_IMPLICIT] = 1.0 if leak_implicit else 0.0
     return v
 
 
@@ -161,6 +167,8 @@ def build_controller(
                 mrac.theta_max,
                 mrac.projection_eps,
                 u_limit[i],
+                mrac.adapt_dt_max_s,
+                mrac.leakage == "implicit",
             )
             for i in range(3)
         ]

@@ -95,6 +95,16 @@ def law_rate(
 
 
 @njit(cache=True, inline="always")
+def leak_coefficient(law: int, epb: float, gamma: float, sigma: float) -> float:
+    """k of the leakage term -k Θ̂ in Θ̂̇ (σ-mod: Γσ; e-mod: Γσ|eᵀPB|; others 0)."""
+    if law == LAW_SIGMA:
+        return gamma * sigma
+    if law == LAW_EMOD:
+        return gamma * sigma * abs(epb)
+    return 0.0
+
+
+@njit(cache=True, inline="always")
 def clip_to_ball(theta: float, theta_max: float) -> float:
     """|Θ| ≤ θmax: the discrete-time completion of the projection operator.
 

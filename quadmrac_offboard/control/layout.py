@@ -53,8 +53,10 @@ N_STATE = 17
     P_BM1,
     P_U_MIN,
     P_U_MAX,
-) = range(20)
-N_AXP = 20
+    P_ADAPT_DT_MAX,  # longest interval one adaptation step integrates (0: no limit)
+    P_LEAK_IMPLICIT,  # 1: the leakage term of σ-mod/e-mod integrated implicitly
+) = range(22)
+N_AXP = 22
 
 # Altitude PID parameter vector.
 A_MASS, A_G, A_KP, A_KI, A_KD, A_I_MIN, A_I_MAX, A_F_MIN, A_F_MAX, A_MIN_COS = range(10)

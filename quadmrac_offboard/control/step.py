@@ -13,7 +13,12 @@ import math
 import numpy as np
 from numba import njit
 
-from quadmrac_offboard.control.laws import LAW_PROJECTION, clip_to_ball, law_rate
+from quadmrac_offboard.control.laws import (
+    LAW_PROJECTION,
+    clip_to_ball,
+    law_rate,
+    leak_coefficient,
+)
 from quadmrac_offboard.control.layout import (
     A_F_MAX,
     A_F_MIN,
@@ -56,6 +61,7 @@ from quadmrac_offboard.control.layout import (
     N_MEAS,
     N_STATE,
     N_U,
+    P_ADAPT_DT_MAX,
     P_AM00,
     P_AM01,
     P_AM10,
@@ -70,6 +76,7 @@ from quadmrac_offboard.control.layout import (
     P_KX0,
     P_KX1,
     P_LAW,
+    P_LEAK_IMPLICIT,
     P_PB0,
     P_PB1,
     P_SIGMA,
@@ -172,7 +179,21 @@ def axis_step(
             ap[P_THETA_MAX],
             ap[P_EPS],
         )
-        theta += dt * rate  # explicit Euler: the digital form of the continuous law
+        # Explicit Euler: the digital form of the continuous law. After lost samples the
+        # interval is longer, but an Euler step of a law with Γ ≈ 1e4 over several periods
+        # overshoots (a 40 ms gap threw Θ̂ to 7): adaptation integrates at most
+        # P_ADAPT_DT_MAX, the reference model the whole interval.
+        h = dt
+        if ap[P_ADAPT_DT_MAX] > 0.0 and h > ap[P_ADAPT_DT_MAX]:
+            h = ap[P_ADAPT_DT_MAX]
+        k = leak_coefficient(law, epb, ap[P_GAMMA], ap[P_SIGMA])
+        if ap[P_LEAK_IMPLICIT] != 0.0 and k > 0.0:
+            # Θ̂̇ = g - kΘ̂ with the leakage taken at the new Θ̂: stable for any kh (explicit
+            # Euler needs kh < 2; e-mod's k = Γσ|eᵀPB| reaches that when e is large, and
+            # a rotor failure then made Θ̂ oscillate to NaN at 250 Hz).
+            theta = (theta + h * (rate + k * theta)) / (1.0 + h * k)
+        else:
+            theta += h * rate
         if law == LAW_PROJECTION:
             theta = clip_to_ball(theta, ap[P_THETA_MAX])
         state[it] = theta

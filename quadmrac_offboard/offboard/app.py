@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.faults.profile import FaultProfile
+from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.mavlink.codec import MavCodec, Signing
 from quadmrac_offboard.mavlink.tlog import TlogWriter
 from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint, parse_hostport
@@ -48,6 +50,7 @@ class FlyApp:
         wall_timeout_s: float = 600.0,
         signing: Signing | None = None,
         require_signed: bool = False,
+        link_faults: FaultProfile | None = None,
     ) -> None:
         self.cfg = cfg
         self.mode, self.addr = parse_url(connect)
@@ -57,7 +60,9 @@ class FlyApp:
         )
         self.tlog = TlogWriter(tlog) if tlog else None
         self.tlog_path = str(tlog) if tlog else None
-        self.endpoint = UdpEndpoint()
+        # With a fault profile, the link faults act on this socket (in-process injection).
+        self.endpoint: UdpEndpoint = endpoint_for(link_faults, keep_corrupted=True)
+        self.fault_profile = link_faults.name if link_faults is not None else None
         self.vehicle: Addr | None = self.addr if self.mode == "udpout" else None
         self.latencies: list[float] = []
         self.rx = 0
@@ -137,8 +142,11 @@ class FlyApp:
 
     async def _ticker(self) -> None:
         t_start = time.monotonic()
+        # Half a control period (at most 10 ms): the watchdog then sees a telemetry loss
+        # within its timeout plus one period.
+        period = min(0.01, self.cfg.run.control_period_s / 2)
         while not self._done.is_set():
-            await asyncio.sleep(0.01)
+            await asyncio.sleep(period)
             now = time.monotonic()
             self._send(self.session.on_tick(now))
             if self.session.phase in (Phase.DONE, Phase.FAILED):
@@ -187,7 +195,10 @@ class FlyApp:
             "lost_s": s.lost_s,
             "losses": s.losses,
             "rejected": dict(self.codec.rejects),
+            "loss_detect_s": s.loss_detect_s,
         }
+        if isinstance(self.endpoint, FaultyEndpoint):
+            doc["link"]["faults"] = {"profile": self.fault_profile, **self.endpoint.stats()}
         doc["latency_us"] = {
             "p50": float(np.percentile(lat, 50)),
             "p99": float(np.percentile(lat, 99)),

@@ -89,6 +89,17 @@ def run_demo(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else cfg.run.duration_s
     sim_port, ctl_port = free_udp_port(), free_udp_port()
     clock = "realtime" if args.realtime else "lockstep"
+    faults: list[str] = []
+    if getattr(args, "faults", None):
+        from quadmrac_offboard.faults.profile import load_profile
+
+        profile = load_profile(args.faults)  # fails here, naming the field, before any process
+        if profile.has_link_faults and clock == "lockstep":
+            # A lockstep vehicle waits for each setpoint: a lost or delayed datagram would
+            # stall its clock rather than age its telemetry. Link faults are wall-clock faults.
+            print("quadmrac demo: link faults: flying on the real-time clock", file=sys.stderr)
+            clock = "realtime"
+        faults = ["--faults", str(args.faults)]
     vehicle_tlog, ctl_tlog = out / "vehicle.tlog", out / "controller.tlog"
     summary_path, trace_path = out / "summary.json", out / "trace.csv"
     sim_cmd = _cli(
@@ -108,6 +119,7 @@ def run_demo(args: argparse.Namespace) -> int:
         "--report",
         str(out / "vehicle_report.json"),
         "--quiet",
+        *faults,
     )
     fly_cmd = _cli(
         "fly",
@@ -123,6 +135,7 @@ def run_demo(args: argparse.Namespace) -> int:
         str(trace_path),
         "--duration",
         str(duration),
+        *faults,
     ) + (["--quiet"] if args.quiet else [])
     t0 = time.perf_counter()
     sim = subprocess.Popen(sim_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -152,9 +165,12 @@ def run_demo(args: argparse.Namespace) -> int:
         summary["failsafes"] = summary.get("failsafes", []) + [
             e for e in rep.get("events", []) if e["kind"] == "offboard_lost"
         ]
-        summary["vehicle"] = {k: rep[k] for k in ("rx_frames", "tx_frames", "rejected", "events")}
+        keys = ("rx_frames", "tx_frames", "rejected", "events", "failsafes", "vehicle_faults")
+        summary["vehicle"] = {k: rep.get(k) for k in keys}
     # The batch simulation is of the paper's plant: only that backend has a twin to agree with.
-    comparable = clock == "lockstep" and args.backend == "paper" and not cfg.command.csv
+    comparable = (
+        clock == "lockstep" and args.backend == "paper" and not cfg.command.csv and not faults
+    )
     if not args.no_compare and comparable and summary.get("samples"):
         summary["agreement"] = compare_with_batch(cfg_path, summary, duration)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")

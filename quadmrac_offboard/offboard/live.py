@@ -15,7 +15,8 @@ One rule spans parameters: Θ̂ is integrated with explicit Euler at the control
 and σ-mod's leakage -Γσ Θ̂ is unstable there once Γσh > 2 (found by setting σ = 0.5 with
 Γ ≈ 9500 at 250 Hz: the vehicle flipped). So with the sigma law, Γσh must stay ≤ 1
 (monotone decay); a change that breaks it is refused. e-mod's leakage scales with ‖e‖
-and is not checked.
+and is not checked. With ``mrac.leakage = "implicit"`` (demo.toml) the leakage step is
+stable for any Γσh and the rule is not applied.
 
 Diagnostics, at ``offboard.diagnostics_hz`` of vehicle time while flying:
 NAMED_VALUE_FLOAT ``e_roll``/``e_pitch``/``e_yaw`` (angle error to the reference model,
@@ -33,7 +34,14 @@ from typing import Any
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.design import Bounds
 from quadmrac_offboard.control.laws import LAW_CODES, LAW_NAMES
-from quadmrac_offboard.control.layout import AXES, D_E0, D_ENORM, D_THETA, N_DA
+from quadmrac_offboard.control.layout import (
+    AXES,
+    D_E0,
+    D_ENORM,
+    D_THETA,
+    N_DA,
+    P_LEAK_IMPLICIT,
+)
 from quadmrac_offboard.mavlink.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
 
 PARAM_MSGS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
@@ -72,7 +80,7 @@ class LiveLink:
         t = self.table
         v = {p.name: p.value for p in t.all()}
         v[name] = value
-        if LAW_NAMES.get(int(v["MRAC_LAW"])) != "sigma":
+        if LAW_NAMES.get(int(v["MRAC_LAW"])) != "sigma" or self.ctrl.axp[0, P_LEAK_IMPLICIT]:
             return None
         g = max(v[n] for n in GAMMA_NAMES)
         stiff = g * v["MRAC_SIGMA"] * max(self.period_s, self.h_s)

@@ -39,6 +39,7 @@ BUILT_OUTPUTS = ("actuator", "rates", "attitude")
 # the link decodes only these; the rest of a PX4's streams is counted and skipped.
 WANTED_MSGIDS = frozenset({0, 20, 21, 23, 30, 32, 77, 253})  # + the parameter protocol
 OFFBOARD_RETRIES = 3
+ARM_QUIET_S = 0.1  # no setpoint while an arm ACK is this fresh (< COM_OF_LOSS_T, 1 s)
 RATES_MASK = 128  # SET_ATTITUDE_TARGET: ignore the attitude; body rates and thrust used
 OFFBOARD_MAIN = 6
 AUTO_MAIN, LAND_SUB = 4, 6
@@ -58,6 +59,7 @@ class Phase(enum.Enum):
     OFFBOARD = "requesting OFFBOARD"
     ARM = "arming"
     FLY = "flying"
+    RECOVER = "recovering OFFBOARD"
     END = "landing / handing back"
     DONE = "done"
     FAILED = "failed"
@@ -123,6 +125,13 @@ class FlightSession:
         self.last_hb_wall = -1e9
         self.last_att_wall: float | None = None
         self.link_lost_since: float | None = None
+        self.loss_detect_s: list[float] = []  # wall time from last ATTITUDE to detection
+        self.mode_unconfirmed = False  # after a gap: adapt only once OFFBOARD is confirmed
+        self.recoveries = 0
+        self._resync_next = False  # the next flight step restarts the reference models
+        self.recover_from: float | None = None  # vehicle time the recovery stream began
+        # Each adaptation freeze: Θ̂ when telemetry was lost and when adaptation resumed.
+        self.freezes: list[dict[str, Any]] = []
         self.lost_s = 0.0
         self.losses = 0
         self.vehicle_armed = False
@@ -288,12 +297,22 @@ class FlightSession:
         mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
         armed = bool(m.base_mode & 128)
         if self.phase == Phase.FLY:
-            if mode[0] != OFFBOARD_MAIN:
-                self._event("left_offboard", f"vehicle left OFFBOARD (mode {mode[0]}/{mode[1]})")
-                self._set_phase(Phase.END)
-            elif not armed:
+            if not armed:
                 self._event("disarmed", "vehicle disarmed in flight")
                 self._set_phase(Phase.END)
+            elif mode[0] != OFFBOARD_MAIN:
+                self._event("left_offboard", f"vehicle left OFFBOARD (mode {mode[0]}/{mode[1]})")
+                if self.o.failsafe_recovery == "resume":
+                    self._set_phase(Phase.RECOVER)
+                    self.recover_from = None
+                else:
+                    self._set_phase(Phase.END)
+            elif self.mode_unconfirmed:
+                self.mode_unconfirmed = False
+                self._event("offboard_confirmed", "vehicle still in OFFBOARD after the gap")
+        elif self.phase == Phase.RECOVER and not armed:
+            self._event("disarmed", "vehicle disarmed while recovering")
+            self._set_phase(Phase.END)
         self.vehicle_armed = armed
 
     def _on_ack(self, m: Any, out: list[Any]) -> None:
@@ -320,6 +339,17 @@ class FlightSession:
             self._event("offboard", "OFFBOARD accepted")
             self._set_phase(Phase.ARM)
             out.append(self._command(CMD_ARM, [1, 0, 0, 0, 0, 0, 0]))
+        elif p.command == CMD_SET_MODE and self.phase == Phase.RECOVER:
+            if not ok:
+                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {int(m.result)})")
+                self.recover_from = self.vt  # stream another pre-stream period, then ask
+                return
+            self.recoveries += 1
+            self._event("offboard_resumed", "OFFBOARD accepted again: flight resumes")
+            self.mode_unconfirmed = False
+            self.t_prev = None
+            self._resync_next = True
+            self._set_phase(Phase.FLY)
         elif p.command == CMD_ARM and self.phase == Phase.ARM:
             if not ok:
                 self._fail(f"vehicle refused to arm (MAV_RESULT {int(m.result)})")
@@ -339,6 +369,9 @@ class FlightSession:
             self.lost_s += gap
             self._event("link_recovered", f"telemetry back after {gap:.3f} s")
             self.link_lost_since = None
+            # The vehicle may have failed safe meanwhile (its mode change was lost with the
+            # link): adapt again only when a heartbeat confirms OFFBOARD.
+            self.mode_unconfirmed = self.phase == Phase.FLY
             if self.phase == Phase.FLY and self.t0 is not None:
                 meas = self._meas(m)
                 if meas is not None:
@@ -367,13 +400,47 @@ class FlightSession:
         elif ph == Phase.OFFBOARD:
             out.append(self.neutral_setpoint())
         elif ph == Phase.ARM:
-            pass  # silent until the ACK: the flight's first setpoint answers its first sample
+            # Silent while the ACK is on its way (the flight's first setpoint answers its
+            # first sample: a lockstep vehicle would otherwise fly a period on a neutral
+            # one), but a lost ACK must not starve the vehicle's OFFBOARD stream into its
+            # failsafe (COM_OF_LOSS_T): past ARM_QUIET_S, neutral setpoints until the
+            # ACK or the command's retry.
+            if self.pending is not None and self.vt - self.pending.sent_at > ARM_QUIET_S:
+                out.append(self.neutral_setpoint())
         elif ph == Phase.FLY:
             self._fly(m, out)
+        elif ph == Phase.RECOVER:
+            self._recover(out)
         elif ph == Phase.END:
             out.append(self.neutral_setpoint())  # keeps a lockstep vehicle's clock going
             if not self.vehicle_armed or self.vt - self.phase_t > 15.0:
                 self._set_phase(Phase.DONE)
+
+    def _recover(self, out: list[Any]) -> None:
+        """Stream level-hover setpoints (valid the instant OFFBOARD engages) for a
+        pre-stream period, then ask for OFFBOARD; the flight's clock keeps running."""
+        out.append(self.level_hover_setpoint())
+        if self.flight_time() >= self.duration_s:
+            self._end_flight(out)
+            return
+        # The stream starts with this sample (the phase may have begun on a heartbeat,
+        # before any sample after a gap: its vehicle time would be stale).
+        if self.recover_from is None:
+            self.recover_from = self.vt
+        if self.pending is None and self.vt - self.recover_from >= self.o.prestream_s:
+            out.append(self._command(CMD_SET_MODE, [1, OFFBOARD_MAIN, 0, 0, 0, 0, 0]))
+
+    def level_hover_setpoint(self) -> Any:
+        """Weight-balancing thrust and a level attitude (or zero torques)."""
+        assert self.target is not None
+        f = self.cfg.plant.mass_kg * self.cfg.plant.g_mps2
+        if self.o.output == "actuator":
+            return self.setpoint_from(np.array([f, 0.0, 0.0, 0.0]), int(self.vt * 1000))
+        thrust = signals.normalised_thrust(f, self.cfg.vehicle.thrust_max_n)
+        ts, tc = self.target
+        return self.mav.set_attitude_target_encode(
+            int(self.vt * 1000), ts, tc, 7, [1.0, 0, 0, 0], 0, 0, 0, thrust
+        )
 
     def _retry(self, out: list[Any]) -> None:
         p = self.pending
@@ -429,8 +496,14 @@ class FlightSession:
             if self.last_setpoint is not None:
                 out.append(self.last_setpoint)
             return
+        if self._resync_next:
+            self._resync_next = False
+            self.ctrl.resync(meas)
+        if not self.mode_unconfirmed and self.freezes and "theta_at_resume" not in self.freezes[-1]:
+            self.freezes[-1]["theta_at_resume"] = self.ctrl.theta_hat.tolist()
+            self.freezes[-1]["resumed_t_s"] = t
         self.commands.at(t, self.r4)
-        u = self.ctrl.step(meas, self.r4, dt)
+        u = self.ctrl.step(meas, self.r4, dt, freeze=self.mode_unconfirmed)
         self.live.h_s = dt
         self.last_meas = meas
         if self.o.diagnostics_hz > 0 and self.vt >= self.next_diag_vt - 1e-9:
@@ -493,29 +566,25 @@ class FlightSession:
         ):
             self.link_lost_since = self.last_att_wall
             self.losses += 1
-            self._event("link_lost", f"no ATTITUDE for {self.o.telemetry_timeout_s:g} s")
+            self.loss_detect_s.append(wall - self.last_att_wall)
+            self.freezes.append({"theta_at_loss": self.ctrl.theta_hat.tolist()})
+            self._event(
+                "link_lost",
+                f"no ATTITUDE for {wall - self.last_att_wall:.3f} s "
+                f"(timeout {self.o.telemetry_timeout_s:g} s)",
+            )
         if self.link_lost_since is not None and self.phase == Phase.FLY:
             pol = self.o.loss_policy
             if pol == "hold_last" and self.last_setpoint is not None:
                 out.append(self.last_setpoint)
             elif pol == "level_hover" and self.target is not None:
-                f = self.cfg.plant.mass_kg * self.cfg.plant.g_mps2
-                if self.o.output == "actuator":
-                    u = np.array([f, 0.0, 0.0, 0.0])
-                    out.append(self.setpoint_from(u, int(self.vt * 1000)))
-                else:  # rates or attitude: ask the autopilot for a level attitude
-                    thrust = signals.normalised_thrust(f, self.cfg.vehicle.thrust_max_n)
-                    ts, tc = self.target
-                    out.append(
-                        self.mav.set_attitude_target_encode(
-                            int(self.vt * 1000), ts, tc, 7, [1.0, 0, 0, 0], 0, 0, 0, thrust
-                        )
-                    )
+                out.append(self.level_hover_setpoint())
         return out
 
     @property
     def frozen(self) -> bool:
-        return self.link_lost_since is not None
+        """Adaptation is off: telemetry lost, or OFFBOARD not confirmed since a gap."""
+        return self.link_lost_since is not None or self.mode_unconfirmed
 
     @property
     def samples(self) -> int:
@@ -551,6 +620,9 @@ class FlightSession:
             "phase": self.phase.name,
             "error": self.error,
             "events": self.events,
+            "recoveries": self.recoveries,
+            "loss_detect_s": self.loss_detect_s,
+            "freezes": self.freezes,
             "dt_rejected": self.dt_rejected,
             "measurements_rejected": self.meas_rejected,
         }

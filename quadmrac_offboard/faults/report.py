@@ -1,0 +1,366 @@
+"""``quadmrac faults report --out DIR``: the fault matrix, profiles x update laws.
+
+Rows: every bundled profile, a sweep of independent loss (both directions) and a sweep of
+angle-noise level; columns: e-mod, σ-mod, smooth dead-zone, projection, plain MRAC and the
+non-adaptive baseline. Each cell is one flight on the virtual clock
+(:mod:`quadmrac_offboard.faults.virtual_flight`): the real vehicle logic, session, codec and
+fault pipelines, reproducible from the config, the profile and its seed. Written:
+faults.json, faults.md and plots of how tracking and Θ̂ degrade and where each law breaks.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadmrac_offboard.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.errors import QuadmracError
+from quadmrac_offboard.faults.profile import (
+    FaultProfile,
+    bundled_profiles,
+    load_profile,
+    profile_from_table,
+)
+
+LAWS = ("emod", "sigma", "smooth_deadzone", "projection", "mrac", "none")
+# The laws without leakage diverge at 250 Hz with the paper's Γ ≈ 9500 even without a
+# fault (explicit Euler on a stiff adaptive loop; they are fine at the paper's 5 kHz), so
+# they are also run at Γ/5, where they are stable, to show how faults degrade them.
+VARIANTS = ("mrac@0.2", "smooth_deadzone@0.2")
+LAW_LABELS = {
+    "emod": "e-mod",
+    "sigma": "σ-mod",
+    "smooth_deadzone": "smooth dead-zone",
+    "projection": "projection",
+    "mrac": "plain MRAC",
+    "none": "non-adaptive",
+    "mrac@0.2": "plain MRAC Γ/5",
+    "smooth_deadzone@0.2": "smooth dead-zone Γ/5",
+}
+LOSS_LEVELS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+# Tries per command (arm, mode) in the report's flights: at 50 % loss each way a command
+# and its ACK get through one try in four (at 60 %, one in six), and the default 3 tries
+# would fail the start-up before the flight the sweep is about (30: P(fail) ~ 2e-4, 5e-3).
+REPORT_COMMAND_RETRIES = 30
+NOISE_LEVELS = (0.0, 0.02, 0.05, 0.08, 0.15, 0.3)
+BREAK_E_RMS = 0.1  # rad: tracking no better than not moving (the commands are ±0.1 rad)
+
+
+@dataclass(frozen=True)
+class Cell:
+    row: str  # profile name or sweep point
+    group: str  # "profile", "loss", "noise"
+    level: float
+    law: str
+    profile: FaultProfile
+
+
+def law_config(base: ExperimentConfig, law: str) -> ExperimentConfig:
+    """The base config with the update law ``law`` ("name" or "name@gamma_scale")."""
+    name, _, scale = law.partition("@")
+    cfg = base.replace(mrac__law=name, offboard__command_retries=REPORT_COMMAND_RETRIES)
+    if scale:
+        cfg = cfg.replace(mrac__gamma=[g * float(scale) for g in cfg.mrac.gamma])
+    return cfg
+
+
+def loss_profile(p: float, seed: int = 101) -> FaultProfile:
+    return profile_from_table(
+        {"seed": seed, "link": {"loss": p}}, "<loss sweep>", f"loss {100 * p:g} %"
+    )
+
+
+def noise_profile(std: float, seed: int = 201) -> FaultProfile:
+    faults = [{"kind": "noise", "channels": ["phi", "theta", "psi"], "std": std}] if std else []
+    return profile_from_table(
+        {"seed": seed, "sensor": {"faults": faults}}, "<noise sweep>", f"noise {std:g} rad"
+    )
+
+
+def cells(laws: tuple[str, ...]) -> list[Cell]:
+    out: list[Cell] = []
+    for path in bundled_profiles():
+        prof = load_profile(path)
+        out += [Cell(prof.name, "profile", 0.0, law, prof) for law in laws]
+    # One seed per level (the same for every law): levels are independent draws, laws
+    # at one level meet the same faults.
+    for i, p in enumerate(LOSS_LEVELS):
+        prof = loss_profile(p, 101 + i)
+        out += [Cell(prof.name, "loss", p, law, prof) for law in laws]
+    for i, s in enumerate(NOISE_LEVELS):
+        prof = noise_profile(s, 201 + i)
+        out += [Cell(prof.name, "noise", s, law, prof) for law in laws]
+    return out
+
+
+def run_cell(args: tuple[Cell, str, float]) -> dict[str, Any]:
+    """One flight (in a worker process): its metrics as plain data."""
+    from quadmrac_offboard.faults.virtual_flight import THETA_COLS, fly_virtual
+
+    cell, cfg_path, duration = args
+    cfg = law_config(load_config(cfg_path), cell.law)
+    t0 = time.perf_counter()
+    r = fly_virtual(cfg, cell.profile, duration)
+    s = r.summary
+    axes: dict[str, Any] = {}
+    for i, ax in enumerate(AXES):
+        a = s["axes"][ax]
+        col = THETA_COLS[i]
+        th = r.trace[:, col] if r.trace.shape[1] > col else np.zeros(1)
+        err = np.abs(th - a["theta_ideal"])
+        axes[ax] = {
+            "e_rms": a["e_rms"],
+            "true_e_rms": r.true_e_rms[ax],
+            "theta_err_max": float(err.max()) if err.size else 0.0,
+            "theta_hat_final": a["theta_hat_final"],
+            "c2": a["c2"],
+        }
+    e_mean = float(np.mean([axes[ax]["e_rms"] for ax in AXES]))
+    true_mean = float(np.mean([axes[ax]["true_e_rms"] for ax in AXES]))
+    th_max = max(axes[ax]["theta_err_max"] for ax in AXES)
+    outside_c2 = any(axes[ax]["theta_err_max"] > axes[ax]["c2"] for ax in AXES)
+    failed = s["phase"] != "DONE" or r.crashed or not math.isfinite(e_mean)
+    return {
+        "row": cell.row,
+        "group": cell.group,
+        "level": cell.level,
+        "law": cell.law,
+        "seed": cell.profile.seed,
+        "axes": axes,
+        "e_rms_mean": e_mean,
+        "true_e_rms_mean": true_mean,
+        "theta_err_max": th_max,
+        "outside_c2": outside_c2,
+        "failed": failed,
+        "broken": failed or not true_mean < BREAK_E_RMS,
+        "error": s["error"],
+        "failsafes": len(r.failsafes),
+        "link_losses": s["link"]["losses"],
+        "recoveries": s["recoveries"],
+        "samples": s["samples"],
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def breaking_points(results: list[dict[str, Any]], group: str) -> dict[str, float | None]:
+    """Per law, the smallest sweep level at which the flight breaks (None: never)."""
+    out: dict[str, float | None] = {}
+    for law in {r["law"] for r in results}:
+        lv = sorted(
+            r["level"] for r in results if r["group"] == group and r["law"] == law and r["broken"]
+        )
+        out[law] = lv[0] if lv else None
+    return out
+
+
+def _table(doc: dict[str, Any], cell: Any) -> list[str]:
+    laws = doc["laws"]
+    by = {(r["row"], r["law"]): r for r in doc["results"]}
+    rows: list[str] = []
+    for r in doc["results"]:
+        if r["row"] not in rows:
+            rows.append(r["row"])
+    lines = ["| row | " + " | ".join(LAW_LABELS[law] for law in laws) + " |"]
+    lines.append("|---|" + "---|" * len(laws))
+    for row in rows:
+        vals = [by.get((row, law)) for law in laws]
+        lines.append(f"| {row} | " + " | ".join("" if v is None else cell(v) for v in vals) + " |")
+    return lines
+
+
+def _tracking_cell(c: dict[str, Any]) -> str:
+    if c["samples"] == 0:
+        return "no flight ✗"
+    mark = (" ✗" if c["broken"] else "") + (" †" if c["outside_c2"] else "")
+    return f"{c['true_e_rms_mean']:.4f}{mark}"
+
+
+def markdown(doc: dict[str, Any]) -> str:
+    laws = doc["laws"]
+    res = doc["results"]
+    lines = [
+        "# Fault matrix",
+        "",
+        f"`quadmrac faults report`: {doc['duration_s']:g} s flights of `{doc['config']}` on the "
+        f"virtual clock, {len(res)} runs in {doc['wall_s']:.0f} s.",
+        "",
+        "## True tracking error",
+        "",
+        "Mean over roll, pitch, yaw of the rms of (true attitude − reference model), rad: the "
+        "error a sensor fault hides from the controller's own e. ✗ broken (the flight failed "
+        f"or diverged, or this error ≥ {BREAK_E_RMS:g} rad: no better than not moving); "
+        "† ‖Θ̂ − Θ‖ left Theorem 1's c2 ball at some sample; 'no flight': the controller "
+        "could not arm and enter OFFBOARD.",
+        "",
+        *_table(doc, _tracking_cell),
+        "",
+        "## Where each law breaks",
+        "",
+        "| law | loss rate (each way) | angle noise (rad) |",
+        "|---|---|---|",
+    ]
+    for law in laws:
+        lo, no = doc["breaks"]["loss"].get(law), doc["breaks"]["noise"].get(law)
+        lines.append(
+            f"| {LAW_LABELS[law]} | {'—' if lo is None else f'{100 * lo:g} %'} | "
+            f"{'—' if no is None else f'{no:g}'} |"
+        )
+    lines += ["", "## The controller's own error e (measured − reference model), rms, rad", ""]
+    lines += _table(doc, lambda c: "" if c["samples"] == 0 else f"{c['e_rms_mean']:.4f}")
+    lines += ["", "## Largest |Θ̂ − Θ| over the flight (any axis)", ""]
+    lines += _table(doc, lambda c: "" if c["samples"] == 0 else f"{c['theta_err_max']:.3g}")
+    failed = [r for r in res if r["failed"]]
+    if failed:
+        lines += ["", "## Failed runs", ""]
+        lines += [
+            f"- {r['row']} / {LAW_LABELS[r['law']]}: {r['error'] or 'diverged'}" for r in failed
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def plots(doc: dict[str, Any], out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from quadmrac_offboard.offboard.plots import _save
+
+    res, laws = doc["results"], doc["laws"]
+    files: list[Path] = []
+    for group, xlabel, scale in (
+        ("loss", "datagram loss rate, each direction (%)", 100.0),
+        ("noise", "angle noise std (rad)", 1.0),
+    ):
+        fig, ax = plt.subplots(1, 2, figsize=(12, 4.5))
+        for law in laws:
+            pts = sorted(
+                (r["level"], r["true_e_rms_mean"], r["theta_err_max"], r["broken"])
+                for r in res
+                if r["group"] == group and r["law"] == law and r["samples"] > 0
+            )
+            x = np.array([p[0] for p in pts]) * scale
+            (line,) = ax[0].plot(x, [p[1] for p in pts], marker="o", label=LAW_LABELS[law])
+            ax[1].plot(x, [p[2] for p in pts], marker="o", color=line.get_color())
+            bx = [x[i] for i, p in enumerate(pts) if p[3]]
+            by_ = [p[1] for p in pts if p[3]]
+            ax[0].scatter(bx, by_, marker="x", s=80, color="k", zorder=5)
+        ax[0].axhline(BREAK_E_RMS, color="k", lw=0.8, ls=":", label="broken above")
+        ax[0].set_yscale("log")
+        ax[0].set_xlabel(xlabel)
+        ax[0].set_ylabel("true tracking error, rms, mean of axes (rad)")
+        ax[0].set_title(f"tracking against {group} (× broken)")
+        ax[1].set_yscale("log")
+        ax[1].set_xlabel(xlabel)
+        ax[1].set_ylabel("largest |Θ̂ − Θ| over the flight")
+        ax[1].set_title(f"adaptation against {group}")
+        handles, labels = ax[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8)
+        fig.tight_layout(rect=(0, 0.12, 1, 1))
+        path = out / f"faults_{group}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+    # Profiles x laws: e_rms relative to the same law's clean flight.
+    prof_rows = [r["row"] for r in res if r["group"] == "profile" and r["law"] == laws[0]]
+    by = {(r["row"], r["law"]): r for r in res}
+    mat = np.array(
+        [
+            [
+                by[(row, law)]["true_e_rms_mean"] / max(by[("clean", law)]["true_e_rms_mean"], 1e-9)
+                if ("clean", law) in by
+                else np.nan
+                for law in laws
+            ]
+            for row in prof_rows
+        ]
+    )
+    fig, ax = plt.subplots(figsize=(9, 0.42 * len(prof_rows) + 1.8))
+    im = ax.imshow(np.log10(np.clip(mat, 1e-3, None)), cmap="magma_r", aspect="auto", vmin=0)
+    ax.set_xticks(range(len(laws)), [LAW_LABELS[law] for law in laws], rotation=20)
+    ax.set_yticks(range(len(prof_rows)), prof_rows)
+    for i in range(len(prof_rows)):
+        for j in range(len(laws)):
+            c = by[(prof_rows[i], laws[j])]
+            txt = f"{mat[i, j]:.1f}" + ("✗" if c["broken"] else "")
+            ax.text(
+                j,
+                i,
+                txt,
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="w" if mat[i, j] > 30 else "k",
+            )
+    fig.colorbar(im, ax=ax, label="log10(true error / the law's clean true error)")
+    ax.set_title("tracking under each profile, relative to the same law without faults")
+    files.append(_save(fig, out / "faults_profiles.png"))
+    return files
+
+
+def run_report(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg_path = str(Path(args.config) if args.config else bundled_config_path("fault_suite.toml"))
+    load_config(cfg_path)  # a bad config fails here, naming its field
+    laws = tuple(args.laws.split(",")) if args.laws else LAWS + VARIANTS
+    for law in laws:
+        if law not in LAW_LABELS:
+            known = ", ".join(LAW_LABELS)
+            raise QuadmracError(f"faults report --laws: unknown law {law!r} (known: {known})")
+    todo = cells(laws)
+    t0 = time.perf_counter()
+    results: list[dict[str, Any] | None] = [None] * len(todo)
+    jobs = [(c, cfg_path, args.duration) for c in todo]
+    with tqdm(
+        total=len(todo), desc="faults report", unit="run", file=sys.stderr, disable=args.quiet
+    ) as bar:
+        if args.jobs <= 1:
+            for i, j in enumerate(jobs):
+                results[i] = run_cell(j)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(args.jobs) as ex:
+                futs = {ex.submit(run_cell, j): i for i, j in enumerate(jobs)}
+                from concurrent.futures import as_completed
+
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    r = results[futs[fut]]
+                    assert r is not None
+                    bar.set_postfix_str(f"{r['row']} / {r['law']}")
+                    bar.update(1)
+    done = [r for r in results if r is not None]
+    doc: dict[str, Any] = {
+        "config": Path(cfg_path).name,
+        "duration_s": args.duration,
+        "laws": list(laws),
+        "sigma": load_config(cfg_path).mrac.sigma,
+        "leakage": load_config(cfg_path).mrac.leakage,
+        "break_e_rms": BREAK_E_RMS,
+        "wall_s": time.perf_counter() - t0,
+        "breaks": {"loss": breaking_points(done, "loss"), "noise": breaking_points(done, "noise")},
+        "results": done,
+    }
+    (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
+    md = markdown(doc)
+    (out / "faults.md").write_text(md)
+    figs = plots(doc, out)
+    print(md.split("## The controller's own")[0])
+    print(
+        f"wrote {out / 'faults.json'}, {out / 'faults.md'} and {len(figs)} plots "
+        f"({doc['wall_s']:.0f} s)"
+    )
+    return 0
