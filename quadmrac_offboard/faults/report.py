@@ -15,7 +15,7 @@ import json
 import math
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -155,7 +155,7 @@ def run_cell(args: tuple[Cell, str, float]) -> dict[str, Any]:
 def breaking_points(results: list[dict[str, Any]], group: str) -> dict[str, float | None]:
     """Per law, the smallest sweep level at which the flight breaks (None: never)."""
     out: dict[str, float | None] = {}
-    for law in {r["law"] for r in results}:
+    for law in dict.fromkeys(r["law"] for r in results):  # in the laws' order: stable JSON
         lv = sorted(
             r["level"] for r in results if r["group"] == group and r["law"] == law and r["broken"]
         )
@@ -314,7 +314,7 @@ def run_report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = str(Path(args.config) if args.config else bundled_config_path("fault_suite.toml"))
-    load_config(cfg_path)  # a bad config fails here, naming its field
+    base = load_config(cfg_path)  # a bad config fails here, naming its field
     laws = tuple(args.laws.split(",")) if args.laws else LAWS + VARIANTS
     for law in laws:
         if law not in LAW_LABELS:
@@ -334,8 +334,6 @@ def run_report(args: argparse.Namespace) -> int:
         else:
             with ProcessPoolExecutor(args.jobs) as ex:
                 futs = {ex.submit(run_cell, j): i for i, j in enumerate(jobs)}
-                from concurrent.futures import as_completed
-
                 for fut in as_completed(futs):
                     results[futs[fut]] = fut.result()
                     r = results[futs[fut]]
@@ -347,8 +345,8 @@ def run_report(args: argparse.Namespace) -> int:
         "config": Path(cfg_path).name,
         "duration_s": args.duration,
         "laws": list(laws),
-        "sigma": load_config(cfg_path).mrac.sigma,
-        "leakage": load_config(cfg_path).mrac.leakage,
+        "sigma": base.mrac.sigma,
+        "leakage": base.mrac.leakage,
         "break_e_rms": BREAK_E_RMS,
         "wall_s": time.perf_counter() - t0,
         "breaks": {"loss": breaking_points(done, "loss"), "noise": breaking_points(done, "noise")},
