@@ -38,7 +38,7 @@ def pipe_cost(table: dict[str, object]) -> float:
 
 
 def flight_speed(name: str) -> float:
-    cfg = load_config(bundled_config_path("fault_suite.toml"))
+    cfg = load_config(bundled_config_path("fault_matrix.toml"))
     prof = load_profile(bundled_config_path("faults") / f"{name}.toml")
     fly_virtual(cfg, prof, 1.0)  # compile and load caches
     runs = []

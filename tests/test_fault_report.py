@@ -22,7 +22,7 @@ from quadmrac_offboard.faults.report import (
 )
 from quadmrac_offboard.faults.virtual_flight import fly_virtual
 
-SUITE = str(bundled_config_path("fault_suite.toml"))
+SUITE = str(bundled_config_path("fault_matrix.toml"))  # the paper's Γ
 
 
 def test_virtual_flight_is_reproducible_and_sees_the_true_error() -> None:
@@ -63,7 +63,7 @@ def test_cells_metrics_and_breaking_points() -> None:
         "laws": ["emod", "mrac"],
         "results": rows + sweep,
         "duration_s": 6.0,
-        "config": "fault_suite.toml",
+        "config": "fault_matrix.toml",
         "wall_s": 1.0,
         "breaks": {"loss": breaking_points(sweep, "loss"), "noise": {}},
     }

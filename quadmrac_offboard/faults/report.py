@@ -313,7 +313,7 @@ def run_report(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg_path = str(Path(args.config) if args.config else bundled_config_path("fault_suite.toml"))
+    cfg_path = str(Path(args.config) if args.config else bundled_config_path("fault_matrix.toml"))
     base = load_config(cfg_path)  # a bad config fails here, naming its field
     laws = tuple(args.laws.split(",")) if args.laws else LAWS + VARIANTS
     for law in laws:
