@@ -55,7 +55,7 @@ from quadmrac_offboard.mavlink.tlog_reader import (
     payload_of,
     read_tlog,
 )
-from quadmrac_offboard.offboard.plots import _save
+from quadmrac_offboard.offboard.plots import _save, theta_hat_figure
 
 GAP_S = 1.0  # a longer hole in the attitude stream resynchronises the reference models
 LOW_RATE_HZ = 30.0  # below this the summary warns that Θ̂ is indicative only
@@ -392,14 +392,15 @@ def replay_plots(rows: list[list[float]], out: Path) -> list[Path]:
     fig.suptitle("Replay: what the MRAC would have commanded")
     files.append(_save(fig, out / "replay_commands.png"))
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for name in ("roll", "pitch", "yaw"):
-        ax.plot(t, c[f"theta_hat_{name}"], lw=1.0, label=f"Θ̂ {name}")
-    ax.set_xlabel("time since the first attitude sample (s)")
-    ax.set_ylabel("Θ̂")
-    ax.legend(fontsize=8)
-    fig.suptitle("Replay: adaptive parameter estimates")
-    files.append(_save(fig, out / "replay_theta_hat.png"))
+    files.append(
+        theta_hat_figure(
+            t,
+            c,
+            "time since the first attitude sample (s)",
+            "Replay: adaptive parameter estimates",
+            out / "replay_theta_hat.png",
+        )
+    )
     return files
 
 

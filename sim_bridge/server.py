@@ -49,6 +49,24 @@ class ServerStats:
     peers: set[Addr] = field(default_factory=set)
 
 
+def batch_frames(raws: list[bytes]) -> list[tuple[bytes, list[bytes]]]:
+    """Frames in order, several to a datagram of at most DATAGRAM_MAX bytes:
+    (datagram, its frames) each."""
+    out: list[tuple[bytes, list[bytes]]] = []
+    batch = bytearray()
+    frames: list[bytes] = []
+    for raw in raws:
+        if batch and len(batch) + len(raw) > DATAGRAM_MAX:
+            out.append((bytes(batch), frames))
+            batch = bytearray()
+            frames = []
+        batch += raw
+        frames.append(raw)
+    if batch:
+        out.append((bytes(batch), frames))
+    return out
+
+
 def make_plant(cfg: ExperimentConfig, backend: str) -> PlantBackend:
     if backend == "paper":
         return PaperPlant(cfg)
@@ -172,21 +190,9 @@ class SimServer:
         if not self.ap.outbox:
             return []
         msgs, self.ap.outbox = self.ap.outbox, []
-        out: list[tuple[bytes, list[bytes]]] = []
-        batch = bytearray()
-        frames: list[bytes] = []
-        for m in msgs:
-            raw = self.codec.pack(m)
-            self.stats.tx_frames += 1
-            if len(batch) + len(raw) > DATAGRAM_MAX:
-                out.append((bytes(batch), frames))
-                batch = bytearray()
-                frames = []
-            batch += raw
-            frames.append(raw)
-        if batch:
-            out.append((bytes(batch), frames))
-        return out
+        raws = [self.codec.pack(m) for m in msgs]
+        self.stats.tx_frames += len(raws)
+        return batch_frames(raws)
 
     def _send_batches(self, batches: list[tuple[bytes, list[bytes]]]) -> None:
         if not batches:

@@ -31,6 +31,8 @@ class VehicleFaults:
         self.faults = sorted(
             (f for f in sensor.faults if f.kind != "dropout"), key=lambda f: _ORDER[f.kind]
         )
+        self.masks = [self._mask(f) for f in self.faults]  # channels, per fault
+        self.has_delay = any(f.kind == "delay" for f in self.faults)
         self.dropouts = [f for f in sensor.faults if f.kind == "dropout"]
         self.events = sorted(plant.events, key=lambda e: e.t_s)
         self.seed = seed
@@ -79,14 +81,14 @@ class VehicleFaults:
         dt = 0.0 if self._t_prev is None else max(0.0, t - self._t_prev)
         self._t_prev = t
         out = meas.copy()
-        if any(f.kind == "delay" for f in self.faults):
+        if self.has_delay:
             self.history.append((t, meas.copy()))
         for i, f in enumerate(self.faults):
             if not self._active(f, t):
                 if f.kind == "stuck":
                     self.stuck.pop(i, None)
                 continue
-            m = self._mask(f)
+            m = self.masks[i]
             if f.kind == "delay":
                 old = self._delayed(t - f.delay_s)
                 if old is not None:

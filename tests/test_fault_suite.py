@@ -232,7 +232,8 @@ def test_outage_through_the_proxy_process(clean: Flight, tmp_path: Path) -> None
     path = bundled_config_path("faults") / "outage.toml"
     prof = load_profile(path)
     cfg = load_config(SUITE_CFG)
-    listen, ctl = free_udp_port(), free_udp_port()
+    sim = SimProcess(tmp_path, "--config", str(SUITE_CFG))  # sends to its client_port
+    ctl = free_udp_port()
     rep = tmp_path / "proxy.json"
     proxy = subprocess.Popen(
         [
@@ -243,7 +244,7 @@ def test_outage_through_the_proxy_process(clean: Flight, tmp_path: Path) -> None
             "--profile",
             str(path),
             "--listen",
-            f"127.0.0.1:{listen}",
+            f"127.0.0.1:{sim.client_port}",
             "--controller",
             f"127.0.0.1:{ctl}",
             "--report",
@@ -253,35 +254,15 @@ def test_outage_through_the_proxy_process(clean: Flight, tmp_path: Path) -> None
         stderr=subprocess.PIPE,
         text=True,
     )
-    sim = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "quadmrac_offboard.cli",
-            "sim",
-            "--config",
-            str(SUITE_CFG),
-            "--bind",
-            f"127.0.0.1:{free_udp_port()}",
-            "--remote",
-            f"127.0.0.1:{listen}",
-            "--report",
-            str(tmp_path / "vehicle.json"),
-            "--quiet",
-        ],
-        stderr=subprocess.PIPE,
-        text=True,
-    )
     try:
         app = FlyApp(cfg, connect=f"udpin:127.0.0.1:{ctl}", progress=False)
         doc = asyncio.run(app.run())
+        vehicle = sim.stop()
     finally:
-        errs = []
-        for p in (sim, proxy):
-            p.terminate()
-            errs.append(p.communicate(timeout=20)[1])
-    assert proxy.returncode == 0 and sim.returncode == 0, errs
-    vehicle = json.loads((tmp_path / "vehicle.json").read_text())
+        sim.kill()
+        proxy.terminate()
+        err = proxy.communicate(timeout=20)[1]
+    assert proxy.returncode == 0, err
     f = Flight(doc, vehicle, np.array(app.session.trace), None)
     check_healthy(f)
     check_theta_bounded(f, cfg)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import heapq
 import random
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -89,7 +90,8 @@ class FaultPipe:
         self.origin = origin if origin is not None else Origin()
         self.bad = False  # Gilbert-Elliott state
         self.link_free_at = 0.0  # bandwidth: when the link finishes its current datagram
-        self.queued: list[tuple[float, int]] = []  # (leaves the queue at, bytes), FIFO
+        self.queued: deque[tuple[float, int]] = deque()  # (leaves the queue at, bytes)
+        self.backlog = 0  # bytes in the queue
         self.last_fifo = 0.0  # latest delivery time of an in-order datagram
         self._heap: list[tuple[float, int, bytes, Any]] = []
         self._seq = 0  # offer order: ties and overtaking are judged by it
@@ -154,15 +156,15 @@ class FaultPipe:
         depart = t
         if s.bandwidth_bps > 0.0:
             while self.queued and self.queued[0][0] <= t:
-                self.queued.pop(0)
-            backlog = sum(b for _, b in self.queued)
+                self.backlog -= self.queued.popleft()[1]
             size = len(data) + s.overhead_bytes
-            if backlog + size > s.queue_bytes:
+            if self.backlog + size > s.queue_bytes:
                 st.lost_queue += 1
                 return
             depart = max(t, self.link_free_at) + size * 8.0 / s.bandwidth_bps
             self.link_free_at = depart
             self.queued.append((depart, size))
+            self.backlog += size
         delay = s.delay_s
         if s.jitter_s > 0.0:
             if s.jitter_dist == "normal":

@@ -28,7 +28,7 @@ from quadmrac_offboard.offboard.session import (
 )
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, steps_of
-from sim_bridge.server import DATAGRAM_MAX, warm_up
+from sim_bridge.server import batch_frames, warm_up
 from sim_bridge.vehicle_faults import VehicleFaults
 
 TICK_S = 0.001  # resolution of the virtual clock (link delays, the watchdog)
@@ -54,17 +54,7 @@ class VirtualFlightResult:
 
 def _datagrams(codec: MavCodec, msgs: list[Any]) -> list[bytes]:
     """Messages packed several to a datagram, as the simulator's server sends them."""
-    out: list[bytes] = []
-    buf = bytearray()
-    for m in msgs:
-        raw = codec.pack(m)
-        if buf and len(buf) + len(raw) > DATAGRAM_MAX:
-            out.append(bytes(buf))
-            buf = bytearray()
-        buf += raw
-    if buf:
-        out.append(bytes(buf))
-    return out
+    return [d for d, _ in batch_frames([codec.pack(m) for m in msgs])]
 
 
 def fly_virtual(

@@ -52,14 +52,11 @@ def demo_plots(trace_path: str | Path, out: Path) -> list[Path]:
     fig.suptitle("Tracking error norm ‖xm − x‖ per axis")
     files.append(_save(fig, out / "demo_errors.png"))
 
-    fig, ax = plt.subplots(1, 1, figsize=(10, 4))
-    for a in axes:
-        ax.plot(t, tr[f"theta_hat_{a}"], lw=1.0, label=f"Θ̂ {a}")
-    ax.set_xlabel("flight time (s)")
-    ax.set_ylabel("Θ̂")
-    ax.legend(fontsize=8)
-    ax.set_title("Adaptive parameter estimates")
-    files.append(_save(fig, out / "demo_theta_hat.png"))
+    files.append(
+        theta_hat_figure(
+            t, tr, "flight time (s)", "Adaptive parameter estimates", out / "demo_theta_hat.png"
+        )
+    )
 
     fig, ax = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
     for i, (c, lab) in enumerate(
@@ -71,6 +68,22 @@ def demo_plots(trace_path: str | Path, out: Path) -> list[Path]:
     fig.suptitle("Controller outputs sent as SET_ACTUATOR_CONTROL_TARGET (before normalising)")
     files.append(_save(fig, out / "demo_torques.png"))
     return files
+
+
+def theta_hat_figure(
+    t: np.ndarray, cols: dict[str, np.ndarray], xlabel: str, title: str, path: Path
+) -> Path:
+    """Θ̂ of the three axes against time (columns theta_hat_roll/pitch/yaw), saved."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 1, figsize=(10, 4))
+    for a in ("roll", "pitch", "yaw"):
+        ax.plot(t, cols[f"theta_hat_{a}"], lw=1.0, label=f"Θ̂ {a}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("Θ̂")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
 
 
 def _save(fig: object, path: Path) -> Path:
