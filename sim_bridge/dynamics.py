@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.jit import hot
+
 X_PHI, X_PHI_D, X_THETA, X_THETA_D, X_PSI, X_PSI_D, X_Z, X_Z_D = range(8)
 X_W = 8  # first rotor speed
 N_X = 12
@@ -52,23 +54,24 @@ N_X = 12
     PL_ETA2,
     PL_ETA3,
     PL_ETA4,
-) = range(28)
-N_PL = 28
+    PL_IB,  # 1/b (derived)
+    PL_B_KAPPA,  # b/κ (derived)
+) = range(30)
+N_PL = 30
 
 MODEL_FULL = 0  # (9)-(12) driven through the rotor mixing (8), limits and optional lag
 MODEL_DECENTRALIZED = 1  # (18)-(20): u goes straight in, no gyroscopic term, no limits
 
 
-@njit(cache=True)
+@hot
 def rotor_speed_command(p: np.ndarray, u: np.ndarray, w_out: np.ndarray) -> None:
     """Invert the mixing (8) for rotor speeds, each clipped to [ϖmin, ϖmax].
 
     With Fi = b ϖi²: F = ΣFi, τx = F4 - F2, τy = F3 - F1, τz = (κ/b)(F1 - F2 + F3 - F4).
     """
-    b = p[PL_B]
-    kb = p[PL_KAPPA] / b
+    ib = p[PL_IB]
     f = u[0]
-    y = u[3] / kb
+    y = u[3] * p[PL_B_KAPPA]
     s13 = 0.5 * (f + y)
     s24 = 0.5 * (f - y)
     fi0 = 0.5 * (s13 - u[2])
@@ -78,7 +81,7 @@ def rotor_speed_command(p: np.ndarray, u: np.ndarray, w_out: np.ndarray) -> None
     w2min = p[PL_W_MIN] * p[PL_W_MIN]
     w2max = p[PL_W_MAX] * p[PL_W_MAX]
     for i, fi in enumerate((fi0, fi1, fi2, fi3)):
-        w2 = fi / b
+        w2 = fi * ib
         if w2 < w2min:
             w2 = w2min
         elif w2 > w2max:
@@ -86,7 +89,7 @@ def rotor_speed_command(p: np.ndarray, u: np.ndarray, w_out: np.ndarray) -> None
         w_out[i] = math.sqrt(w2)
 
 
-@njit(cache=True)
+@hot
 def refresh_derived(p: np.ndarray) -> None:
     """Recompute the derived coefficients after a change of m, l, J or Jr (e.g. mid-flight)."""
     jx = p[PL_JX]
@@ -101,6 +104,28 @@ def refresh_derived(p: np.ndarray) -> None:
     p[PL_LY] = p[PL_ARM] / jy
     p[PL_IZ] = 1.0 / jz
     p[PL_IM] = 1.0 / p[PL_MASS]
+    p[PL_IB] = 1.0 / p[PL_B]
+    p[PL_B_KAPPA] = p[PL_B] / p[PL_KAPPA]
+
+
+@njit(cache=True, inline="always")
+def rotor_forces(
+    p: np.ndarray, w1: float, w2: float, w3: float, w4: float
+) -> tuple[float, float, float, float, float]:
+    """(F, τx, τy, τz, ϖr) of (8) from rotor speeds, each rotor at its efficiency η."""
+    b = p[PL_B]
+    q1 = p[PL_ETA1] * w1 * w1
+    q2 = p[PL_ETA2] * w2 * w2
+    q3 = p[PL_ETA3] * w3 * w3
+    q4 = p[PL_ETA4] * w4 * w4
+    wr = (-w1 + w2 - w3 + w4) if p[PL_GYRO] != 0.0 else 0.0
+    return (
+        b * (q1 + q2 + q3 + q4),
+        b * (q4 - q2),
+        b * (q3 - q1),
+        p[PL_KAPPA] * (q1 - q2 + q3 - q4),
+        wr,
+    )
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -140,17 +165,7 @@ def derivatives(
             w2 = w_cmd[1]
             w3 = w_cmd[2]
             w4 = w_cmd[3]
-        b = p[PL_B]
-        k = p[PL_KAPPA]
-        q1 = p[PL_ETA1] * w1 * w1
-        q2 = p[PL_ETA2] * w2 * w2
-        q3 = p[PL_ETA3] * w3 * w3
-        q4 = p[PL_ETA4] * w4 * w4
-        f = b * (q1 + q2 + q3 + q4)
-        tx = b * (q4 - q2)
-        ty = b * (q3 - q1)
-        tz = k * (q1 - q2 + q3 - q4)
-        wr = (-w1 + w2 - w3 + w4) if p[PL_GYRO] != 0.0 else 0.0
+        f, tx, ty, tz, wr = rotor_forces(p, w1, w2, w3, w4)
     xdot[X_PHI] = phi_d + zeta[0]
     xdot[X_PHI_D] = p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1]
     xdot[X_THETA] = theta_d + zeta[2]
@@ -161,8 +176,115 @@ def derivatives(
     xdot[X_Z_D] = -p[PL_G] + math.cos(x[X_THETA]) * math.cos(x[X_PHI]) * f * p[PL_IM]
 
 
-@njit(cache=True)
-def rk4_step(
+@njit(cache=True, inline="always")
+def _rigid_rates(
+    p: np.ndarray,
+    f: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    wr: float,
+    zeta: np.ndarray,
+    tilt: float,
+    phi_d: float,
+    theta_d: float,
+    psi_d: float,
+    z_d: float,
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """The eight rigid-body rates of :func:`derivatives` for given forces (scalars only);
+    ``tilt`` is cos θ cos φ at the stage's attitude."""
+    return (
+        phi_d + zeta[0],
+        p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1],
+        theta_d + zeta[2],
+        p[PL_CY] * phi_d * psi_d + p[PL_RY] * wr * phi_d + p[PL_LY] * ty + zeta[3],
+        psi_d + zeta[4],
+        p[PL_CZ] * theta_d * phi_d + p[PL_IZ] * tz + zeta[5],
+        z_d,
+        -p[PL_G] + tilt * f * p[PL_IM],
+    )
+
+
+@njit(cache=True, inline="always")
+def _cos_shifted(c: float, s: float, a: float, d: float) -> float:
+    """cos(a + d) from c = cos a and s = sin a.
+
+    An RK4 stage moves an angle by d = h·rate, a milliradian or so: the rotation by d,
+    with d's sine and cosine as series (truncation below 1e-18 for |d| <= 0.02), costs a
+    few multiplications instead of a libm call, and libm's cosine was the largest part
+    of the plant's step. Larger d (above 40 rad/s at 1 kHz: a tumbling run) takes libm."""
+    if abs(d) > 0.02:
+        return math.cos(a + d)
+    d2 = d * d
+    cd = 1.0 + d2 * (-0.5 + d2 * (1.0 / 24.0 - d2 * (1.0 / 720.0)))
+    sd = d * (1.0 + d2 * (-1.0 / 6.0 + d2 * (1.0 / 120.0 - d2 * (1.0 / 5040.0))))
+    return c * cd - s * sd
+
+
+@hot
+def _rk4_held_forces(
+    p: np.ndarray, x: np.ndarray, u: np.ndarray, zeta: np.ndarray, dt: float, w_cmd: np.ndarray
+) -> None:
+    """RK4 of the eight rigid-body states when the forces are constant over the step.
+
+    Without motor lag the rotor speeds are algebraic in u, so thrust, torques and the
+    gyroscopic ϖr are the same at all four stages: computed once, and the stages carry only
+    scalars (three times faster than the general path, which recomputes them per stage).
+    Same equations as :func:`derivatives`; tests/test_plant.py checks the two agree.
+    """
+    if p[PL_MODEL] == MODEL_DECENTRALIZED:
+        f = u[0]
+        tx = u[1]
+        ty = u[2]
+        tz = u[3]
+        wr = 0.0
+    else:
+        rotor_speed_command(p, u, w_cmd)
+        f, tx, ty, tz, wr = rotor_forces(p, w_cmd[0], w_cmd[1], w_cmd[2], w_cmd[3])
+    x0 = x[X_PHI]
+    x1 = x[X_PHI_D]
+    x2 = x[X_THETA]
+    x3 = x[X_THETA_D]
+    x4 = x[X_PSI]
+    x5 = x[X_PSI_D]
+    x6 = x[X_Z]
+    x7 = x[X_Z_D]
+    h = 0.5 * dt
+    c_phi = math.cos(x0)
+    s_phi = math.sin(x0)
+    c_th = math.cos(x2)
+    s_th = math.sin(x2)
+    a0, a1, a2, a3, a4, a5, a6, a7 = _rigid_rates(
+        p, f, tx, ty, tz, wr, zeta, c_th * c_phi, x1, x3, x5, x7
+    )
+    tilt = _cos_shifted(c_th, s_th, x2, h * a2) * _cos_shifted(c_phi, s_phi, x0, h * a0)
+    b0, b1, b2, b3, b4, b5, b6, b7 = _rigid_rates(
+        p, f, tx, ty, tz, wr, zeta, tilt, x1 + h * a1, x3 + h * a3, x5 + h * a5, x7 + h * a7
+    )
+    tilt = _cos_shifted(c_th, s_th, x2, h * b2) * _cos_shifted(c_phi, s_phi, x0, h * b0)
+    c0, c1, c2, c3, c4, c5, c6, c7 = _rigid_rates(
+        p, f, tx, ty, tz, wr, zeta, tilt, x1 + h * b1, x3 + h * b3, x5 + h * b5, x7 + h * b7
+    )
+    tilt = _cos_shifted(c_th, s_th, x2, dt * c2) * _cos_shifted(c_phi, s_phi, x0, dt * c0)
+    d0, d1, d2, d3, d4, d5, d6, d7 = _rigid_rates(
+        p, f, tx, ty, tz, wr, zeta, tilt, x1 + dt * c1, x3 + dt * c3, x5 + dt * c5, x7 + dt * c7
+    )
+    s = dt / 6.0
+    x[X_PHI] = x0 + s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+    x[X_PHI_D] = x1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+    x[X_THETA] = x2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+    x[X_THETA_D] = x3 + s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    x[X_PSI] = x4 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+    x[X_PSI_D] = x5 + s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+    x[X_Z] = x6 + s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+    x[X_Z_D] = x7 + s * (a7 + 2.0 * b7 + 2.0 * c7 + d7)
+    if p[PL_MODEL] != MODEL_DECENTRALIZED:  # (18)-(20) has no rotors: left as they are
+        for i in range(4):
+            x[X_W + i] = w_cmd[i]
+
+
+@hot
+def rk4_general(
     p: np.ndarray,
     x: np.ndarray,
     u: np.ndarray,
@@ -170,13 +292,7 @@ def rk4_step(
     dt: float,
     work: np.ndarray,
 ) -> None:
-    """Advance ``x`` in place by ``dt`` with u and ζ held; ``work`` is (6, N_X) scratch
-    (see :func:`new_work`).
-
-    The rotor speed command is computed once per step from u (the motors' ESC input is
-    sampled). Without motor lag the rotor speeds are algebraic and are stored as commanded.
-    Ground: z is kept >= 0 with no downward speed on the ground.
-    """
+    """RK4 over all N_X states through :func:`derivatives` (any model, lag or not)."""
     w_cmd = work[5, 0:4]
     if p[PL_MODEL] != MODEL_DECENTRALIZED:
         rotor_speed_command(p, u, w_cmd)
@@ -201,6 +317,27 @@ def rk4_step(
     if p[PL_MODEL] != MODEL_DECENTRALIZED and p[PL_TAU_M] <= 0.0:
         for i in range(4):
             x[X_W + i] = w_cmd[i]
+
+
+@hot
+def rk4_step(
+    p: np.ndarray,
+    x: np.ndarray,
+    u: np.ndarray,
+    zeta: np.ndarray,
+    dt: float,
+    work: np.ndarray,
+) -> None:
+    """Advance ``x`` in place by ``dt`` with u and ζ held; ``work`` is (6, N_X) scratch.
+
+    The rotor speed command is computed once per step from u (the motors' ESC input is
+    sampled). Without motor lag the rotor speeds are algebraic and are stored as commanded.
+    Ground: z is kept >= 0 with no downward speed on the ground.
+    """
+    if p[PL_MODEL] == MODEL_DECENTRALIZED or p[PL_TAU_M] <= 0.0:
+        _rk4_held_forces(p, x, u, zeta, dt, work[5])
+    else:
+        rk4_general(p, x, u, zeta, dt, work)
     if p[PL_GROUND] != 0.0 and x[X_Z] < 0.0:
         x[X_Z] = 0.0
         if x[X_Z_D] < 0.0:

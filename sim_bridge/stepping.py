@@ -12,11 +12,19 @@ import math
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.jit import hot
 from sim_bridge.disturbances import draw_sensor_noise, draw_zeta
 from sim_bridge.dynamics import N_X, rk4_step
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def every(k: int, n: int) -> bool:
+    """k % n == 0, without the division when n is 1 (each hold and period of a 1 kHz run:
+    a 64-bit division costs more than most of the lines of a step)."""
+    return n == 1 or k % n == 0
+
+
+@hot
 def draws_at(
     k: int,
     rng: np.ndarray,
@@ -32,13 +40,13 @@ def draws_at(
     At k = 0 the noise is drawn before ζ; this order is part of the seeded stream."""
     if k == 0:
         draw_sensor_noise(rng, sens_std, noise)
-    if k % zeta_hold == 0:
+    if every(k, zeta_hold):
         draw_zeta(rng, zeta_std, zeta_max, zeta)
-    if k > 0 and k % sens_hold == 0:
+    if k > 0 and every(k, sens_hold):
         draw_sensor_noise(rng, sens_std, noise)
 
 
-@njit(cache=True)
+@hot
 def advance(
     pl: np.ndarray,
     x: np.ndarray,

@@ -91,3 +91,75 @@ def test_rng_seeded_and_streams_differ() -> None:
     assert xa == xb
     assert xa != xc
     assert abs(np.mean(xa)) < 0.1 and abs(np.std(xa) - 1) < 0.1
+
+
+def test_normal_distribution_of_the_ziggurat() -> None:
+    """The compiled normal (ziggurat) has the standard normal's moments, tails and CDF."""
+    from scipy import stats
+
+    s = rng.new_state(11)
+    x = np.array([rng.normal(s) for _ in range(200_000)])
+    n = x.size
+    assert abs(x.mean()) < 4 / np.sqrt(n)
+    assert abs(x.std() - 1.0) < 4 * np.sqrt(0.5 / n)
+    assert abs(stats.skew(x)) < 4 * np.sqrt(6 / n)
+    assert abs(stats.kurtosis(x)) < 4 * np.sqrt(24 / n)
+    assert stats.kstest(x, "norm").pvalue > 1e-3
+    # The base layer's tail (|x| > R = 3.44) is drawn by a separate branch: its share and
+    # its shape beyond 4 must match the normal's too.
+    for k in (1.0, 2.0, 3.0, 3.44, 4.0):
+        p = 2 * stats.norm.sf(k)
+        assert abs((np.abs(x) > k).mean() - p) < 4 * np.sqrt(p * (1 - p) / n) + 1 / n, k
+
+
+def _held_force_cases():  # type: ignore[no-untyped-def]
+    return st.tuples(
+        st.lists(st.floats(-0.8, 0.8), min_size=8, max_size=8),
+        st.floats(8.0, 30.0),
+        st.lists(st.floats(-0.5, 0.5), min_size=3, max_size=3),
+        st.lists(st.floats(-0.05, 0.05), min_size=6, max_size=6),
+    )
+
+
+@given(case=_held_force_cases(), model=st.sampled_from(["full", "decentralized"]))
+def test_fast_rk4_equals_the_general_rk4(case, model: str) -> None:  # type: ignore[no-untyped-def]
+    """Without motor lag rk4_step takes the held-force path; it must integrate the same
+    equations as the general path through ``derivatives`` (to rounding)."""
+    from sim_bridge.dynamics import PL_ETA2, rk4_general
+
+    x8, f, torques, zeta = case
+    p = plant(model=model, ground=False)
+    p[PL_ETA2] = 0.8  # a weak rotor, which the mixing does not know
+    u = np.array([f, torques[0], torques[1], 0.1 * torques[2]])
+    x = np.zeros(N_X)
+    x[:8] = x8
+    a = x.copy()
+    b = x.copy()
+    work = np.zeros((6, N_X))
+    z = np.array(zeta)
+    for _ in range(20):
+        rk4_step(p, a, u, z, 0.001, work)
+        rk4_general(p, b, u, z, 0.001, work)
+    np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+@given(a=st.floats(-4.0, 4.0), d=st.floats(-0.2, 0.2))
+def test_cos_shifted_is_the_cosine(a: float, d: float) -> None:
+    import math
+
+    from sim_bridge.dynamics import _cos_shifted
+
+    got = _cos_shifted(math.cos(a), math.sin(a), a, d)
+    assert abs(got - math.cos(a + d)) < 4e-16
+
+
+def test_seeds_are_not_shifted_copies_of_one_stream() -> None:
+    """Neighbouring seeds (and streams) must not be the same sequence a few draws apart."""
+
+    def draws(seed: int, stream: int = 0, n: int = 400) -> list[int]:
+        s = rng.new_state(seed, stream)
+        return [int(rng.next_u64(s)) for _ in range(n)]
+
+    base = draws(1)
+    for other in (draws(2), draws(3), draws(4), draws(1, stream=1)):
+        assert not set(base) & set(other)

@@ -118,3 +118,36 @@ def test_implicit_leakage_is_stable_where_explicit_euler_is_not(paper_cfg) -> No
     a = _emod_under_large_error(paper_cfg, "explicit", 0.0002)
     b = _emod_under_large_error(paper_cfg, "implicit", 0.0002)
     assert np.all(np.isfinite(a)) and np.max(np.abs(a - b)[500:]) < 1e-6
+
+
+def _rk4_stages(am: np.ndarray, bm: np.ndarray, x: np.ndarray, r: float, h: float) -> np.ndarray:
+    def f(y: np.ndarray) -> np.ndarray:
+        return am @ y + bm * r
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def test_reference_model_transition_is_rk4_and_follows_dt(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+    """The reference model steps by a cached transition (T, s); it must be RK4's step, and
+    a new dt (online samples jitter) must replace the cache, not reuse it."""
+    from quadmrac_offboard.control.layout import D_XM0, D_XM1, N_DA, S_RM_DT, S_XM
+
+    v = vectors(paper_cfg)
+    am, bm = v.designs[0].am, v.designs[0].bm
+    c = MracController(v)
+    c.step(np.zeros(8), np.zeros(4), 0.004)
+    cmd = np.array([0.2, -0.1, 0.05, 0.0])
+    for dt in (0.004, 0.004, 0.0035, 0.0121, 0.0002):
+        xm = [c.state[S_XM + 2 * i : S_XM + 2 * i + 2].copy() for i in range(3)]
+        c.step(np.zeros(8), cmd, dt)
+        diag = c.diag
+        assert c.state[S_RM_DT] == dt
+        for i in range(3):
+            assert diag[i * N_DA + D_XM0] == xm[i][0] and diag[i * N_DA + D_XM1] == xm[i][1]
+            want = _rk4_stages(am, bm, xm[i], cmd[i], dt)
+            got = c.state[S_XM + 2 * i : S_XM + 2 * i + 2]
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)

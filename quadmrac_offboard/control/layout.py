@@ -29,7 +29,11 @@ S_YAW_RAW = 10  # last raw yaw measurement, for unwrapping
 S_YAW_UNWRAP = 11  # unwrapped yaw
 S_INIT = 12  # 0 until the first good measurement
 S_U_LAST = 13  # last setpoint (4 values)
-N_STATE = 17
+# The reference models' one-step transition for the last dt (a cache, see step.py):
+# S_RM_DT holds that dt; axis i's T00, T01, T10, T11, s0, s1 follow at S_RM + 6 i.
+S_RM_DT = 17
+S_RM = 18
+N_STATE = 36
 
 # Per-axis parameter vector (rows of the (3, N_AXP) matrix).
 (

@@ -85,6 +85,8 @@ from quadmrac_offboard.control.layout import (
     P_U_MIN,
     S_INIT,
     S_PID_I,
+    S_RM,
+    S_RM_DT,
     S_THETA,
     S_U_LAST,
     S_XM,
@@ -92,49 +94,64 @@ from quadmrac_offboard.control.layout import (
     S_YAW_UNWRAP,
     U_F,
 )
+from quadmrac_offboard.jit import hot
 
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@hot
 def wrap_pi(a: float) -> float:
     """Angle to [-π, π)."""
+    if -math.pi <= a < math.pi:
+        return a  # the usual case, and exact (the modulo form rounds)
     return (a + math.pi) % TWO_PI - math.pi
 
 
 @njit(cache=True, inline="always")
-def _ref_model_rk4(
-    ap: np.ndarray, x0: float, x1: float, r: float, dt: float
-) -> tuple[float, float]:
-    """One RK4 step of ẋm = Am xm + Bm r with r held (zero-order hold)."""
-    a00 = ap[P_AM00]
-    a01 = ap[P_AM01]
-    a10 = ap[P_AM10]
-    a11 = ap[P_AM11]
-    b0 = ap[P_BM0] * r
-    b1 = ap[P_BM1] * r
-    k10 = a00 * x0 + a01 * x1 + b0
-    k11 = a10 * x0 + a11 * x1 + b1
-    y0 = x0 + 0.5 * dt * k10
-    y1 = x1 + 0.5 * dt * k11
-    k20 = a00 * y0 + a01 * y1 + b0
-    k21 = a10 * y0 + a11 * y1 + b1
-    y0 = x0 + 0.5 * dt * k20
-    y1 = x1 + 0.5 * dt * k21
-    k30 = a00 * y0 + a01 * y1 + b0
-    k31 = a10 * y0 + a11 * y1 + b1
-    y0 = x0 + dt * k30
-    y1 = x1 + dt * k31
-    k40 = a00 * y0 + a01 * y1 + b0
-    k41 = a10 * y0 + a11 * y1 + b1
-    n0 = x0 + dt / 6.0 * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
-    n1 = x1 + dt / 6.0 * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
-    return n0, n1
+def _ref_model_transition(axp: np.ndarray, state: np.ndarray, dt: float) -> None:
+    """Each axis's RK4 step of ẋm = Am xm + Bm r (r held) as xm+ = T xm + s r, for dt.
+
+    For a linear system RK4 is exactly x+ = x + P (A x + B r) with P = h φ(hA),
+    φ(M) = I + M/2 + M²/6 + M³/24; so T = I + P A and s = P B. The step applies T and s
+    (ten operations a step instead of four dependent stages) and recomputes them only
+    when dt changes: never in a batch run, at each jittered sample online. Cached in the
+    controller state, so the result does not depend on whether the cache was hit."""
+    for axis in range(3):
+        a00 = axp[axis, P_AM00]
+        a01 = axp[axis, P_AM01]
+        a10 = axp[axis, P_AM10]
+        a11 = axp[axis, P_AM11]
+        # M = hA; M², M³
+        m00 = dt * a00
+        m01 = dt * a01
+        m10 = dt * a10
+        m11 = dt * a11
+        q00 = m00 * m00 + m01 * m10
+        q01 = m00 * m01 + m01 * m11
+        q10 = m10 * m00 + m11 * m10
+        q11 = m10 * m01 + m11 * m11
+        c00 = q00 * m00 + q01 * m10
+        c01 = q00 * m01 + q01 * m11
+        c10 = q10 * m00 + q11 * m10
+        c11 = q10 * m01 + q11 * m11
+        # P = h (I + M/2 + M²/6 + M³/24)
+        p00 = dt * (1.0 + m00 / 2.0 + q00 / 6.0 + c00 / 24.0)
+        p01 = dt * (m01 / 2.0 + q01 / 6.0 + c01 / 24.0)
+        p10 = dt * (m10 / 2.0 + q10 / 6.0 + c10 / 24.0)
+        p11 = dt * (1.0 + m11 / 2.0 + q11 / 6.0 + c11 / 24.0)
+        o = S_RM + 6 * axis
+        state[o] = 1.0 + p00 * a00 + p01 * a10
+        state[o + 1] = p00 * a01 + p01 * a11
+        state[o + 2] = p10 * a00 + p11 * a10
+        state[o + 3] = 1.0 + p10 * a01 + p11 * a11
+        state[o + 4] = p00 * axp[axis, P_BM0] + p01 * axp[axis, P_BM1]
+        state[o + 5] = p10 * axp[axis, P_BM0] + p11 * axp[axis, P_BM1]
+    state[S_RM_DT] = dt
 
 
 @njit(cache=True, inline="always")
 def axis_step(
-    ap: np.ndarray,
+    axp: np.ndarray,
     state: np.ndarray,
     axis: int,
     x0: float,
@@ -145,49 +162,52 @@ def axis_step(
     adapt: bool,
     diag: np.ndarray,
 ) -> float:
-    """One axis of (28)-(33): returns u and updates Θ̂ and xm of ``axis`` in ``state``."""
+    """One axis of (28)-(33): returns u and updates Θ̂ and xm of ``axis`` in ``state``.
+
+    ``axp`` is the whole (3, N_AXP) matrix: a row view per call would cost reference
+    counting in the hot loop."""
     ix = S_XM + 2 * axis
     it = S_THETA + axis
     xm0 = state[ix]
     xm1 = state[ix + 1]
     e0 = x0 - xm0
     e1 = x1 - xm1
-    epb = e0 * ap[P_PB0] + e1 * ap[P_PB1]
+    epb = e0 * axp[axis, P_PB0] + e1 * axp[axis, P_PB1]
     e_norm = math.sqrt(e0 * e0 + e1 * e1)
     theta = state[it]
-    u_nom = ap[P_KX0] * x0 + ap[P_KX1] * x1 + ap[P_KR] * r
+    u_nom = axp[axis, P_KX0] * x0 + axp[axis, P_KX1] * x1 + axp[axis, P_KR] * r
     u_ad = -theta * phi
     u = u_nom + u_ad
-    if u < ap[P_U_MIN]:
-        u = ap[P_U_MIN]
-    elif u > ap[P_U_MAX]:
-        u = ap[P_U_MAX]
+    if u < axp[axis, P_U_MIN]:
+        u = axp[axis, P_U_MIN]
+    elif u > axp[axis, P_U_MAX]:
+        u = axp[axis, P_U_MAX]
     mu = 0.0
     rate = 0.0
     if adapt:
-        law = int(ap[P_LAW])
+        law = int(axp[axis, P_LAW])
         rate, mu = law_rate(
             law,
             theta,
             phi,
             epb,
             e_norm,
-            ap[P_GAMMA],
-            ap[P_SIGMA],
-            ap[P_E0],
-            ap[P_DELTA],
-            ap[P_THETA_MAX],
-            ap[P_EPS],
+            axp[axis, P_GAMMA],
+            axp[axis, P_SIGMA],
+            axp[axis, P_E0],
+            axp[axis, P_DELTA],
+            axp[axis, P_THETA_MAX],
+            axp[axis, P_EPS],
         )
         # Explicit Euler: the digital form of the continuous law. After lost samples the
         # interval is longer, but an Euler step of a law with Γ ≈ 1e4 over several periods
         # overshoots (a 40 ms gap threw Θ̂ to 7): adaptation integrates at most
         # P_ADAPT_DT_MAX, the reference model the whole interval.
         h = dt
-        if ap[P_ADAPT_DT_MAX] > 0.0 and h > ap[P_ADAPT_DT_MAX]:
-            h = ap[P_ADAPT_DT_MAX]
-        k = leak_coefficient(law, epb, ap[P_GAMMA], ap[P_SIGMA])
-        if ap[P_LEAK_IMPLICIT] != 0.0 and k > 0.0:
+        if axp[axis, P_ADAPT_DT_MAX] > 0.0 and h > axp[axis, P_ADAPT_DT_MAX]:
+            h = axp[axis, P_ADAPT_DT_MAX]
+        k = leak_coefficient(law, epb, axp[axis, P_GAMMA], axp[axis, P_SIGMA])
+        if axp[axis, P_LEAK_IMPLICIT] != 0.0 and k > 0.0:
             # Θ̂̇ = g - kΘ̂ with the leakage taken at the new Θ̂: stable for any kh (explicit
             # Euler needs kh < 2; e-mod's k = Γσ|eᵀPB| reaches that when e is large, and
             # a rotor failure then made Θ̂ oscillate to NaN at 250 Hz).
@@ -195,11 +215,11 @@ def axis_step(
         else:
             theta += h * rate
         if law == LAW_PROJECTION:
-            theta = clip_to_ball(theta, ap[P_THETA_MAX])
+            theta = clip_to_ball(theta, axp[axis, P_THETA_MAX])
         state[it] = theta
-        n0, n1 = _ref_model_rk4(ap, xm0, xm1, r, dt)
-        state[ix] = n0
-        state[ix + 1] = n1
+        o = S_RM + 6 * axis
+        state[ix] = state[o] * xm0 + state[o + 1] * xm1 + state[o + 4] * r
+        state[ix + 1] = state[o + 2] * xm0 + state[o + 3] * xm1 + state[o + 5] * r
     b = axis * N_DA
     diag[b + D_PHI] = phi
     diag[b + D_RATE] = rate
@@ -254,7 +274,7 @@ def altitude_pid(
     return f
 
 
-@njit(cache=True)
+@hot
 def reset_state(state: np.ndarray, meas: np.ndarray, theta0: np.ndarray) -> None:
     """Reference models start at the measured state; Θ̂ at ``theta0``; PID integrator at 0."""
     state[:] = 0.0
@@ -271,7 +291,7 @@ def reset_state(state: np.ndarray, meas: np.ndarray, theta0: np.ndarray) -> None
     state[S_INIT] = 1.0
 
 
-@njit(cache=True)
+@hot
 def resync_reference(state: np.ndarray, meas: np.ndarray) -> None:
     """Put every reference model at the measured state (recovery after a link loss)."""
     state[S_XM + 0] = meas[M_PHI]
@@ -282,7 +302,7 @@ def resync_reference(state: np.ndarray, meas: np.ndarray) -> None:
     state[S_XM + 5] = meas[M_PSI_D]
 
 
-@njit(cache=True)
+@hot
 def control_step_into(
     axp: np.ndarray,
     alt: np.ndarray,
@@ -322,14 +342,16 @@ def control_step_into(
     phi_d = meas[M_PHI_D]
     theta_d = meas[M_THETA_D]
     psi_d = meas[M_PSI_D]
+    if adapt and state[S_RM_DT] != dt:
+        _ref_model_transition(axp, state, dt)
     # Regressors Φi of (18)-(20): the coupling terms.
     u_out[1] = axis_step(
-        axp[0], state, 0, meas[M_PHI], phi_d, cmd[0], theta_d * psi_d, dt, adapt, diag
+        axp, state, 0, meas[M_PHI], phi_d, cmd[0], theta_d * psi_d, dt, adapt, diag
     )
     u_out[2] = axis_step(
-        axp[1], state, 1, meas[M_THETA], theta_d, cmd[1], phi_d * psi_d, dt, adapt, diag
+        axp, state, 1, meas[M_THETA], theta_d, cmd[1], phi_d * psi_d, dt, adapt, diag
     )
-    u_out[3] = axis_step(axp[2], state, 2, psi, psi_d, cmd[2], phi_d * theta_d, dt, adapt, diag)
+    u_out[3] = axis_step(axp, state, 2, psi, psi_d, cmd[2], phi_d * theta_d, dt, adapt, diag)
     u_out[U_F] = altitude_pid(alt, state, meas, cmd[C_Z_REF], dt, adapt, diag)
     for k in range(N_U):
         state[S_U_LAST + k] = u_out[k]

@@ -27,7 +27,7 @@ TABLE1 = {
 }
 
 
-SEEDS = (1, 2, 3, 4)  # ‖Θ̃‖ depends on the noise realisation: fit the mean, not one draw
+SEEDS = tuple(range(1, 17))  # 16 seeds: with 4 the best candidate changed with the noise stream
 
 
 def mean_norms(ms: list[RunMetrics]) -> dict[str, tuple[float, float]]:

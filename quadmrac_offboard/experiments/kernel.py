@@ -27,9 +27,10 @@ from quadmrac_offboard.control.layout import (
     S_THETA,
 )
 from quadmrac_offboard.control.step import control_step_into, reset_state
+from quadmrac_offboard.jit import hot
 from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import N_X, X_Z, rk4_step
-from sim_bridge.stepping import draws_at
+from sim_bridge.stepping import draws_at, every
 
 # Command shape codes.
 CMD_CONSTANT, CMD_SQUARE, CMD_SINE, CMD_STEP = range(4)
@@ -66,7 +67,22 @@ REC_COLUMNS = (
 N_REC = len(REC_COLUMNS)
 
 
-@njit(cache=True)
+@hot
+def _square_high(tau: float, period: float) -> bool:
+    """sin(2π τ/period) >= 0, computed without the sine away from the edges.
+
+    The sine was a tenth of a 1 kHz run's time. More than 1e-9 of a cycle from an edge
+    its sign is certain; at an edge the sine itself decides, so the wave is the same."""
+    cycles = tau / period
+    ph = cycles - math.floor(cycles)
+    if 1e-9 < ph < 0.5 - 1e-9:
+        return True
+    if 0.5 + 1e-9 < ph < 1.0 - 1e-9:
+        return False
+    return math.sin(2.0 * math.pi * tau / period) >= 0.0
+
+
+@hot
 def command_at(cp: np.ndarray, t: float, out: np.ndarray) -> None:
     """r(t) for the four channels from the (4, N_K) command parameters."""
     for c in range(4):
@@ -76,8 +92,7 @@ def command_at(cp: np.ndarray, t: float, out: np.ndarray) -> None:
         if tau >= 0.0 and kind != CMD_CONSTANT:
             a = cp[c, K_AMP]
             if kind == CMD_SQUARE:
-                s = math.sin(2.0 * math.pi * tau / cp[c, K_PERIOD])
-                v += a if s >= 0.0 else -a
+                v += a if _square_high(tau, cp[c, K_PERIOD]) else -a
             elif kind == CMD_SINE:
                 v += a * math.sin(2.0 * math.pi * tau / cp[c, K_PERIOD])
             else:  # CMD_STEP
@@ -85,7 +100,7 @@ def command_at(cp: np.ndarray, t: float, out: np.ndarray) -> None:
         out[c] = v
 
 
-@njit(cache=True)
+@hot
 def accumulate_sample(
     metrics: np.ndarray, diag: np.ndarray, theta_ideal: np.ndarray, ez: float, past_sup: bool
 ) -> None:
@@ -106,7 +121,12 @@ def accumulate_sample(
     metrics[MT_ALT_SUM_E2] += ez * ez
 
 
-@njit(cache=True)
+# Per-run buffers of run_kernel: RK4 work and the loop's vectors (see scratch rows there).
+WORK_SHAPE = (6, N_X)
+SCRATCH_SHAPE = (8, max(N_X, N_STATE, N_DIAG))
+
+
+@hot
 def run_kernel(
     pl: np.ndarray,
     axp: np.ndarray,
@@ -129,18 +149,25 @@ def run_kernel(
     rec: np.ndarray,
     metrics: np.ndarray,
     rng: np.ndarray,
+    work: np.ndarray,
+    scratch: np.ndarray,
 ) -> None:
-    """One closed-loop run of ``n_steps`` physics steps; ``rec`` may have 0 rows."""
-    x = x0.copy()
-    work = np.zeros((6, N_X))
-    state = np.zeros(N_STATE)
-    meas = np.zeros(N_MEAS)
-    cmd = np.zeros(N_CMD)
-    r4 = np.zeros(4)
-    u = np.zeros(N_U)
-    diag = np.zeros(N_DIAG)
-    zeta = np.zeros(6)
-    noise = np.zeros(8)
+    """One closed-loop run of ``n_steps`` physics steps; ``rec`` may have 0 rows.
+
+    ``work`` (WORK_SHAPE) and ``scratch`` (SCRATCH_SHAPE) are the caller's zeroed buffers:
+    with them given the loop allocates nothing and needs no reference counting (see
+    :mod:`quadmrac_offboard.jit`)."""
+    x = scratch[0, :N_X]
+    state = scratch[1, :N_STATE]
+    meas = scratch[2, :N_MEAS]
+    cmd = scratch[3, :N_CMD]
+    r4 = scratch[4, :4]
+    u = scratch[5, :N_U]
+    diag = scratch[6, :N_DIAG]
+    zeta = scratch[7, :6]
+    noise = scratch[7, 6:14]
+    for q in range(N_X):
+        x[q] = x0[q]
     metrics[:] = 0.0
     n_rec = rec.shape[0]
     ctrl_dt = dt * ctrl_every
@@ -151,7 +178,7 @@ def run_kernel(
     for k in range(n_steps):
         t = k * dt
         draws_at(k, rng, zeta_std, zeta_max, zeta_hold, sens_std, sens_hold, zeta, noise)
-        if k % ctrl_every == 0:
+        if every(k, ctrl_every):
             measure(x, noise, meas)
             command_at(cp, t, r4)
             for c in range(4):
@@ -161,9 +188,9 @@ def run_kernel(
                 th = diag[i * N_DA + D_THETA]
                 if abs(th) > metrics[MT_MAX_THETA_ABS + i]:
                     metrics[MT_MAX_THETA_ABS + i] = abs(th)
-        if k % metric_every == 0:
+        if every(k, metric_every):
             accumulate_sample(metrics, diag, theta_ideal, r4[3] - x[X_Z], k >= sup_start)
-        if record_every > 0 and k % record_every == 0:
+        if record_every > 0 and every(k, record_every):
             j = k // record_every
             if j < n_rec:
                 row = rec[j]
@@ -225,6 +252,8 @@ def run_many(
     n = metrics.shape[0]
     for j in prange(n):
         rec = np.zeros((0, N_REC))
+        work = np.zeros(WORK_SHAPE)
+        scratch = np.zeros(SCRATCH_SHAPE)
         run_kernel(
             pl[j],
             axp[j],
@@ -247,4 +276,6 @@ def run_many(
             rec,
             metrics[j],
             rngs[j],
+            work,
+            scratch,
         )

@@ -40,6 +40,8 @@ from quadmrac_offboard.experiments.kernel import (
     N_MT,
     N_REC,
     REC_COLUMNS,
+    SCRATCH_SHAPE,
+    WORK_SHAPE,
     run_kernel,
     run_many,
 )
@@ -97,8 +99,13 @@ def plant_of(cfg: ExperimentConfig) -> np.ndarray:
     return plant_from_config(cfg.plant)
 
 
-def prepare(cfg: ExperimentConfig) -> RunInputs:
-    """Config -> kernel inputs (the controller designed from the nominal plant)."""
+def prepare(
+    cfg: ExperimentConfig, designs: dict[Any, ControllerVectors] | None = None
+) -> RunInputs:
+    """Config -> kernel inputs (the controller designed from the nominal plant).
+
+    ``designs`` memoises the design (Lyapunov solves, 0.4 ms per run) across the runs of a
+    batch that share plant, reference model and gains, as a grid over seeds does."""
     if cfg.command.csv:
         raise QuadmracError(
             "command.csv is flown by quadmrac fly (and replay --reference config); the batch "
@@ -106,7 +113,13 @@ def prepare(cfg: ExperimentConfig) -> RunInputs:
         )
     dt = cfg.run.dt_s
     pl = plant_of(cfg)
-    ctrl = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
+    key = (cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
+    if designs is None:
+        ctrl = build_controller(*key)
+    elif key in designs:
+        ctrl = designs[key]
+    else:
+        ctrl = designs[key] = build_controller(*key)
     cp = command_matrix(cfg)
     pz, s = cfg.perturbation, cfg.sensor
     zeta_std, sens_std = noise_stds(cfg)
@@ -233,6 +246,8 @@ def simulate(cfg: ExperimentConfig, record: bool = True) -> RunResult:
         rec,
         m,
         rng,
+        np.zeros(WORK_SHAPE),
+        np.zeros(SCRATCH_SHAPE),
     )
     metrics = metrics_from_vector(m, ri.ctrl.theta_ideal, ri.metric_every * ri.dt)
     sigma = cfg.mrac.sigma if cfg.mrac.sigma > 0 else float("nan")
@@ -247,7 +262,8 @@ def simulate_batch(cfgs: Sequence[ExperimentConfig]) -> list[RunMetrics]:
     each run draws from its own stream (seed, index) so results do not depend on threads."""
     if not cfgs:
         return []
-    ris = [prepare(c) for c in cfgs]
+    designs: dict[Any, ControllerVectors] = {}
+    ris = [prepare(c, designs) for c in cfgs]
     r0 = ris[0]
     for r in ris[1:]:
         if (
