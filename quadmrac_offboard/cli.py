@@ -41,15 +41,32 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
     from quadmrac_offboard.config import load_config
-    from quadmrac_offboard.experiments.calibrate import SEEDS, TABLE1, calibrate, mean_norms
+    from quadmrac_offboard.experiments.calibrate import (
+        CONFIRM_SEEDS,
+        N_CONFIRM,
+        SEEDS,
+        TABLE1,
+        calibrate,
+        mean_norms,
+        n_candidates,
+    )
 
     base = load_config(args.config)
-    scored = calibrate(base)
-    print(f"objective over the mean of seeds {list(SEEDS)}; Table 1: {TABLE1}")
+    t0 = time.perf_counter()
+    with tqdm(total=n_candidates(), desc="calibrate", unit="cand", file=sys.stderr) as bar:
+        scored = calibrate(base, progress=bar.update)
+    print(f"Table 1: {TABLE1}")
+    print(
+        f"screened on seeds {SEEDS[0]}-{SEEDS[-1]}; the best {N_CONFIRM} again on seeds "
+        f"{CONFIRM_SEEDS[0]}-{CONFIRM_SEEDS[-1]} and ranked by the mean over all "
+        f"{len(SEEDS) + len(CONFIRM_SEEDS)} ({time.perf_counter() - t0:.0f} s)"
+    )
     for score, cand, ms in scored[: args.top]:
         vals = "  ".join(f"{ax} ‖e‖ {e:.2f} ‖Θ̃‖ {th:.2f}" for ax, (e, th) in mean_norms(ms).items())
-        print(f"{score:8.4f}  {cand}  {vals}")
+        print(f"{score:8.4f}  n={len(ms):2d}  {cand}  {vals}")
     return 0
 
 

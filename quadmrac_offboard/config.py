@@ -144,6 +144,12 @@ class SensorConfig:
     """Gaussian measurement noise (what the controller sees, not the plant)."""
 
     angle_std_rad: float = param(0.0, unit="rad", doc="noise on φ, θ, ψ", ge=0)
+    angle_axis_scale: tuple[float, ...] = param(
+        (1.0, 1.0, 1.0),
+        doc="factor on angle_std_rad per axis (φ, θ, ψ): sensors of unequal quality",
+        ge=0,
+        length=3,
+    )
     rate_std_rad_s: float = param(0.0, unit="rad/s", doc="noise on φ̇, θ̇, ψ̇", ge=0)
     z_std_m: float = param(0.0, unit="m", doc="noise on z", ge=0)
     vz_std_mps: float = param(0.0, unit="m/s", doc="noise on ż", ge=0)

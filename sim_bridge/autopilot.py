@@ -247,7 +247,7 @@ class Autopilot:
             self.cfg.sensor.angle_std_rad,
             0,
             1,
-            "angle noise (rad)",
+            "angle noise std before the per-axis factors (rad)",
             readonly=True,
         )
         t.add("SIM_DT", REAL32, self.dt, 1e-5, 0.01, "physics step (s)", readonly=True)

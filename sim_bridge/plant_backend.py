@@ -113,6 +113,7 @@ def noise_stds(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
     pz, s = cfg.perturbation, cfg.sensor
     zeta_std = np.array([pz.angle_std, pz.rate_std] * 3)
     sens_std = np.array([s.angle_std_rad, s.rate_std_rad_s] * 3 + [s.z_std_m, s.vz_std_mps])
+    sens_std[0:6:2] *= np.asarray(s.angle_axis_scale)
     return zeta_std, sens_std
 
 

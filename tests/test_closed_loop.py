@@ -123,10 +123,16 @@ def test_paper_clean_run_converges_without_the_gyroscopic_term(
     paper_cfg: ExperimentConfig,
 ) -> None:
     """The calibrated square waves (yaw included) excite Φ at every edge: without the
-    unmodelled gyroscopic term Θ̂ reaches Θ; with it Θ̂ settles elsewhere (it absorbs it)."""
+    unmodelled gyroscopic term Θ̂ reaches Θ; with it Θ̂ settles elsewhere (it absorbs it).
+
+    "Elsewhere": ten times further from Θ than without the term, and over a third of |Θ|
+    away. (The offset grows with the steps: 0.03 at the 0.05 rad steps of paper.toml, 0.08
+    at the 0.1 rad steps of the earlier calibration.)"""
     clean = run_config(paper_cfg, RUNS[0])
     with_gyro, no_gyro = simulate_batch([clean, clean.replace(plant__gyroscopic=False)])
     for axis in ("roll", "pitch"):
         ideal = no_gyro.axes[axis].theta_ideal
-        assert abs(no_gyro.axes[axis].theta_hat_final - ideal) < 0.003, axis
-        assert abs(with_gyro.axes[axis].theta_hat_final - ideal) > 0.03, axis
+        off_without = abs(no_gyro.axes[axis].theta_hat_final - ideal)
+        off_with = abs(with_gyro.axes[axis].theta_hat_final - ideal)
+        assert off_without < 0.003, axis
+        assert off_with > 10 * off_without and off_with > abs(ideal) / 3, axis

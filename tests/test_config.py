@@ -32,6 +32,7 @@ def write(tmp_path: Path, text: str) -> Path:
         ("[plant]\nmass_kg = nan\n", "plant.mass_kg", "finite"),
         ("[bogus]\nx = 1\n", "bogus", "unknown key"),
         ("[run]\ncontrol_period_s = 0.0015\n", "run.control_period_s", "multiple"),
+        ("[sensor]\nangle_axis_scale = [1.0, -1.0, 1.0]\n", "sensor.angle_axis_scale[1]", ">= 0"),
     ],
 )
 def test_bad_config_names_field_and_file(tmp_path: Path, text: str, field: str, words: str) -> None:
@@ -112,3 +113,12 @@ def test_no_vehicle_fails_cleanly_after_the_connect_timeout(
     rc = main(["fly", "--config", str(cfg), "--connect", f"udpin:127.0.0.1:{port}", "--quiet"])
     assert rc == 1
     assert "no autopilot heartbeat in 1 s" in capsys.readouterr().err
+
+
+def test_angle_noise_per_axis_factor_reaches_the_noise_vector() -> None:
+    from sim_bridge.plant_backend import noise_stds
+
+    over = {"sensor": {"angle_std_rad": 0.1, "angle_axis_scale": [1.0, 0.8, 0.5]}}
+    _, sens = noise_stds(load_config(overrides=over))
+    assert list(sens[[0, 2, 4]]) == [0.1, 0.1 * 0.8, 0.1 * 0.5]
+    assert list(sens[[1, 3, 5, 6, 7]]) == [0.0] * 5

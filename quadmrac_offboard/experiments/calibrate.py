@@ -1,22 +1,23 @@
 """Calibrate the setup the paper leaves out against its Table 1 (and nothing else).
 
-Grid search, in one parallel batch, over sensor angle-noise level, roll/pitch square-wave
-amplitude and period, and yaw square-wave amplitude, for the run of Table 1 (e-mod,
-σ = 0.01, perturbed). The objective is the sum of squared log-ratios of the six numbers
-‖e‖ and ‖Θ̃‖ per axis. Run ``python -m quadmrac_offboard.experiments.calibrate`` to redo it;
-docs/reproduction.md records the result that configs/paper.toml holds.
+Grid search, in parallel batches, over the sensor angle-noise level of roll and pitch, the
+yaw sensor's noise as a factor of it, the roll/pitch square-wave amplitude and period, and
+the yaw square-wave amplitude, for the run of Table 1 (e-mod, σ = 0.01, perturbed). The
+objective is the sum of squared log-ratios of the six numbers ‖e‖ and ‖Θ̃‖ per axis, over
+the seed means. Every candidate is screened on SEEDS; the best few are run again on
+CONFIRM_SEEDS (fresh draws) and ranked by the mean over all their seeds, so that the choice
+does not rest on one small sample. ``quadmrac calibrate`` redoes it; docs/reproduction.md
+records the result that configs/paper.toml holds.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
-import sys
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from quadmrac_offboard.config import ExperimentConfig, load_config
+from quadmrac_offboard.config import ExperimentConfig
 from quadmrac_offboard.experiments.simulate import RunMetrics, simulate_batch
 
 # PAPER.md §5, Table 1: e-mod, σ = 0.01, perturbed, ζmax = 0.25.
@@ -27,7 +28,9 @@ TABLE1 = {
 }
 
 
-SEEDS = tuple(range(1, 17))  # 16 seeds: with 4 the best candidate changed with the noise stream
+SEEDS = tuple(range(1, 9))  # the screen
+CONFIRM_SEEDS = tuple(range(9, 25))  # the top candidates again, on fresh draws
+N_CONFIRM = 6
 
 
 def mean_norms(ms: list[RunMetrics]) -> dict[str, tuple[float, float]]:
@@ -55,6 +58,7 @@ def objective(ms: list[RunMetrics]) -> float:
 @dataclass(frozen=True)
 class Candidate:
     angle_std_rad: float
+    yaw_noise_scale: float
     amplitude_rad: float
     period_s: float
     yaw_amplitude_rad: float
@@ -63,6 +67,7 @@ class Candidate:
 def apply(base: ExperimentConfig, c: Candidate) -> ExperimentConfig:
     return base.replace(
         sensor__angle_std_rad=c.angle_std_rad,
+        sensor__angle_axis_scale=(1.0, 1.0, c.yaw_noise_scale),
         command__roll__amplitude=c.amplitude_rad,
         command__pitch__amplitude=c.amplitude_rad,
         command__roll__period_s=c.period_s,
@@ -74,45 +79,68 @@ def apply(base: ExperimentConfig, c: Candidate) -> ExperimentConfig:
     )
 
 
-DEFAULT_GRID = {
-    "angle_std_rad": (0.05, 0.06, 0.07, 0.08),
-    "amplitude_rad": (0.05, 0.1, 0.15),
+# yaw_noise_scale 1.0 is the equal-noise reading; amplitudes of 0.15 rad were never among
+# the best ten of the earlier grids (docs/reproduction.md) and are left out.
+DEFAULT_GRID: dict[str, tuple[float, ...]] = {
+    "angle_std_rad": (0.07, 0.08, 0.09, 0.1, 0.11),
+    "yaw_noise_scale": (0.4, 0.5, 0.6, 0.8, 1.0),
+    "amplitude_rad": (0.05, 0.1),
     "period_s": (20.0, 40.0),
-    "yaw_amplitude_rad": (0.05, 0.1, 0.15),
+    "yaw_amplitude_rad": (0.05, 0.1),
 }
+GRID_KEYS = tuple(DEFAULT_GRID)
+
+Scored = tuple[float, Candidate, list[RunMetrics]]
+
+
+def _run(
+    base: ExperimentConfig,
+    cands: list[Candidate],
+    seeds: tuple[int, ...],
+    progress: Callable[[int], None] | None,
+) -> list[list[RunMetrics]]:
+    """Per candidate, its runs over ``seeds``; in batches so progress can be shown."""
+    out: list[list[RunMetrics]] = []
+    per_batch = max(1, 160 // len(seeds))
+    for i in range(0, len(cands), per_batch):
+        chunk = cands[i : i + per_batch]
+        flat = simulate_batch([apply(base, c).replace(run__seed=s) for c in chunk for s in seeds])
+        n = len(seeds)
+        out += [flat[k * n : (k + 1) * n] for k in range(len(chunk))]
+        if progress:
+            progress(len(chunk))
+    return out
 
 
 def calibrate(
-    base: ExperimentConfig, grid: dict[str, tuple[float, ...]] | None = None
-) -> list[tuple[float, Candidate, list[RunMetrics]]]:
-    """All candidates with their per-seed metrics, best (lowest objective) first."""
+    base: ExperimentConfig,
+    grid: dict[str, tuple[float, ...]] | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> list[Scored]:
+    """The confirmed candidates (over SEEDS + CONFIRM_SEEDS) best first, then the rest of the
+    screen (over SEEDS). ``progress`` is called with the number of candidates just run."""
     g = grid or DEFAULT_GRID
-    cands = [
-        Candidate(*vals)
-        for vals in itertools.product(
-            g["angle_std_rad"], g["amplitude_rad"], g["period_s"], g["yaw_amplitude_rad"]
-        )
-    ]
-    cfgs = [apply(base, c).replace(run__seed=s) for c in cands for s in SEEDS]
-    flat = simulate_batch(cfgs)
-    n = len(SEEDS)
-    per_cand = [flat[i * n : (i + 1) * n] for i in range(len(cands))]
-    return sorted(
-        ((objective(ms), c, ms) for c, ms in zip(cands, per_cand, strict=True)),
+    cands = [Candidate(*vals) for vals in itertools.product(*(g[k] for k in GRID_KEYS))]
+    screened = sorted(
+        (
+            (objective(ms), c, ms)
+            for c, ms in zip(cands, _run(base, cands, SEEDS, progress), strict=True)
+        ),
         key=lambda t: t[0],
     )
+    top = screened[:N_CONFIRM]
+    more = _run(base, [c for _, c, _ in top], CONFIRM_SEEDS, progress)
+    confirmed = sorted(
+        (
+            (objective(ms + extra), c, ms + extra)
+            for (_, c, ms), extra in zip(top, more, strict=True)
+        ),
+        key=lambda t: t[0],
+    )
+    return confirmed + screened[N_CONFIRM:]
 
 
-def main() -> int:
-    base = load_config(sys.argv[1] if len(sys.argv) > 1 else None)
-    t0 = time.perf_counter()
-    scored = calibrate(base)
-    print(f"{len(scored)} candidates x {len(SEEDS)} seeds in {time.perf_counter() - t0:.1f} s")
-    for score, c, ms in scored[:10]:
-        row = {ax: (round(e, 2), round(th, 2)) for ax, (e, th) in mean_norms(ms).items()}
-        print(f"{score:8.4f} {c} {json.dumps(row)}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+def n_candidates(grid: dict[str, tuple[float, ...]] | None = None) -> int:
+    """Candidates run by :func:`calibrate`, the confirmation included."""
+    g = grid or DEFAULT_GRID
+    return math.prod(len(g[k]) for k in GRID_KEYS) + N_CONFIRM
