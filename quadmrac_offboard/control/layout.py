@@ -31,6 +31,7 @@ S_INIT = 12  # 0 until the first good measurement
 S_U_LAST = 13  # last setpoint (4 values)
 # The reference models' one-step transition for the last dt (a cache, see step.py):
 # S_RM_DT holds that dt; axis i's T00, T01, T10, T11, s0, s1 follow at S_RM + 6 i.
+# Whoever changes Am or Bm of a running controller must set S_RM_DT to 0 (nothing does).
 S_RM_DT = 17
 S_RM = 18
 N_STATE = 36
