@@ -74,7 +74,7 @@ def _square_high(tau: float, period: float) -> bool:
     The sine was a tenth of a 1 kHz run's time. More than 1e-9 of a cycle from an edge
     its sign is certain; at an edge the sine itself decides, so the wave is the same."""
     cycles = tau / period
-    ph = cycles - math.floor(cycles)
+    ph = cycles - np.floor(cycles)  # a float floor: math.floor would go through an int
     if 1e-9 < ph < 0.5 - 1e-9:
         return True
     if 0.5 + 1e-9 < ph < 1.0 - 1e-9:
