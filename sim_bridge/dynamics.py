@@ -128,6 +128,36 @@ def rotor_forces(
     )
 
 
+@njit(cache=True, inline="always")
+def _rigid_rates(
+    p: np.ndarray,
+    f: float,
+    tx: float,
+    ty: float,
+    tz: float,
+    wr: float,
+    zeta: np.ndarray,
+    tilt: float,
+    phi_d: float,
+    theta_d: float,
+    psi_d: float,
+    z_d: float,
+) -> tuple[float, float, float, float, float, float, float, float]:
+    """The eight rigid-body rates of (9)-(12) / (18)-(20) plus ζ, for given forces and
+    torques (scalars only); ``tilt`` is cos θ cos φ at that attitude. The one statement of
+    the equations: :func:`derivatives` and the held-force RK4 both evaluate them here."""
+    return (
+        phi_d + zeta[0],
+        p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1],
+        theta_d + zeta[2],
+        p[PL_CY] * phi_d * psi_d + p[PL_RY] * wr * phi_d + p[PL_LY] * ty + zeta[3],
+        psi_d + zeta[4],
+        p[PL_CZ] * theta_d * phi_d + p[PL_IZ] * tz + zeta[5],
+        z_d,
+        -p[PL_G] + tilt * f * p[PL_IM],
+    )
+
+
 @njit(cache=True, fastmath=True, inline="always")
 def derivatives(
     p: np.ndarray,
@@ -138,9 +168,6 @@ def derivatives(
     xdot: np.ndarray,
 ) -> None:
     """ẋ of (9)-(12) (full) or (18)-(20) (decentralized), plus ζ, written into ``xdot``."""
-    phi_d = x[X_PHI_D]
-    theta_d = x[X_THETA_D]
-    psi_d = x[X_PSI_D]
     if p[PL_MODEL] == MODEL_DECENTRALIZED:
         f = u[0]
         tx = u[1]
@@ -166,42 +193,18 @@ def derivatives(
             w3 = w_cmd[2]
             w4 = w_cmd[3]
         f, tx, ty, tz, wr = rotor_forces(p, w1, w2, w3, w4)
-    xdot[X_PHI] = phi_d + zeta[0]
-    xdot[X_PHI_D] = p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1]
-    xdot[X_THETA] = theta_d + zeta[2]
-    xdot[X_THETA_D] = p[PL_CY] * phi_d * psi_d + p[PL_RY] * wr * phi_d + p[PL_LY] * ty + zeta[3]
-    xdot[X_PSI] = psi_d + zeta[4]
-    xdot[X_PSI_D] = p[PL_CZ] * theta_d * phi_d + p[PL_IZ] * tz + zeta[5]
-    xdot[X_Z] = x[X_Z_D]
-    xdot[X_Z_D] = -p[PL_G] + math.cos(x[X_THETA]) * math.cos(x[X_PHI]) * f * p[PL_IM]
-
-
-@njit(cache=True, inline="always")
-def _rigid_rates(
-    p: np.ndarray,
-    f: float,
-    tx: float,
-    ty: float,
-    tz: float,
-    wr: float,
-    zeta: np.ndarray,
-    tilt: float,
-    phi_d: float,
-    theta_d: float,
-    psi_d: float,
-    z_d: float,
-) -> tuple[float, float, float, float, float, float, float, float]:
-    """The eight rigid-body rates of :func:`derivatives` for given forces (scalars only);
-    ``tilt`` is cos θ cos φ at the stage's attitude."""
-    return (
-        phi_d + zeta[0],
-        p[PL_CX] * theta_d * psi_d - p[PL_RX] * wr * theta_d + p[PL_LX] * tx + zeta[1],
-        theta_d + zeta[2],
-        p[PL_CY] * phi_d * psi_d + p[PL_RY] * wr * phi_d + p[PL_LY] * ty + zeta[3],
-        psi_d + zeta[4],
-        p[PL_CZ] * theta_d * phi_d + p[PL_IZ] * tz + zeta[5],
-        z_d,
-        -p[PL_G] + tilt * f * p[PL_IM],
+    tilt = math.cos(x[X_THETA]) * math.cos(x[X_PHI])
+    (
+        xdot[X_PHI],
+        xdot[X_PHI_D],
+        xdot[X_THETA],
+        xdot[X_THETA_D],
+        xdot[X_PSI],
+        xdot[X_PSI_D],
+        xdot[X_Z],
+        xdot[X_Z_D],
+    ) = _rigid_rates(
+        p, f, tx, ty, tz, wr, zeta, tilt, x[X_PHI_D], x[X_THETA_D], x[X_PSI_D], x[X_Z_D]
     )
 
 

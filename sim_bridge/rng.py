@@ -21,6 +21,7 @@ from quadmrac_offboard.jit import hot
 _GOLDEN = uint64(0x9E3779B97F4A7C15)
 _M1 = uint64(0xBF58476D1CE4E5B9)
 _M2 = uint64(0x94D049BB133111EB)
+_TWO_M53 = 1.0 / 9007199254740992.0  # 2**-53: a 53-bit integer to [0, 1)
 
 
 def _mix64(z: int) -> int:
@@ -59,7 +60,7 @@ def next_u64(s: np.ndarray) -> np.uint64:
 @hot
 def uniform(s: np.ndarray) -> float:
     """Uniform in (0, 1)."""
-    return (float(next_u64(s) >> uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+    return (float(next_u64(s) >> uint64(11)) + 0.5) * _TWO_M53
 
 
 # Ziggurat tables: 128 layers of equal area V under f(x) = exp(-x²/2), the base layer
@@ -106,7 +107,7 @@ def normal(s: np.ndarray) -> float:
         i = int(bits & uint64(_ZIG_N - 1))
         # The top 53 bits give u in [-1, 1); the low 7 the layer: disjoint bits, so the
         # two are independent (Doornik's point against reusing one uniform for both).
-        u = 2.0 * (float(bits >> uint64(11)) * (1.0 / 9007199254740992.0)) - 1.0
+        u = 2.0 * (float(bits >> uint64(11)) * _TWO_M53) - 1.0
         if abs(u) < zr[i]:
             return u * zx[i]  # inside the layer's core rectangle
         if i == 0:

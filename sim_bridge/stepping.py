@@ -10,18 +10,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from quadmrac_offboard.jit import hot
 from sim_bridge.disturbances import draw_sensor_noise, draw_zeta
 from sim_bridge.dynamics import N_X, rk4_step
-
-
-@njit(cache=True, inline="always")
-def every(k: int, n: int) -> bool:
-    """k % n == 0, without the division when n is 1 (each hold and period of a 1 kHz run:
-    a 64-bit division costs more than most of the lines of a step)."""
-    return n == 1 or k % n == 0
 
 
 @hot
@@ -40,9 +32,9 @@ def draws_at(
     At k = 0 the noise is drawn before ζ; this order is part of the seeded stream."""
     if k == 0:
         draw_sensor_noise(rng, sens_std, noise)
-    if every(k, zeta_hold):
+    if k % zeta_hold == 0:
         draw_zeta(rng, zeta_std, zeta_max, zeta)
-    if k > 0 and every(k, sens_hold):
+    if k > 0 and k % sens_hold == 0:
         draw_sensor_noise(rng, sens_std, noise)
 
 

@@ -101,11 +101,11 @@ def _run(
 ) -> list[list[RunMetrics]]:
     """Per candidate, its runs over ``seeds``; in batches so progress can be shown."""
     out: list[list[RunMetrics]] = []
-    per_batch = max(1, 160 // len(seeds))
+    n = len(seeds)
+    per_batch = max(1, 160 // n)
     for i in range(0, len(cands), per_batch):
         chunk = cands[i : i + per_batch]
         flat = simulate_batch([apply(base, c).replace(run__seed=s) for c in chunk for s in seeds])
-        n = len(seeds)
         out += [flat[k * n : (k + 1) * n] for k in range(len(chunk))]
         if progress:
             progress(len(chunk))

@@ -30,7 +30,7 @@ from quadmrac_offboard.control.step import control_step_into, reset_state
 from quadmrac_offboard.jit import hot
 from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import N_X, X_Z, rk4_step
-from sim_bridge.stepping import draws_at, every
+from sim_bridge.stepping import draws_at
 
 # Command shape codes.
 CMD_CONSTANT, CMD_SQUARE, CMD_SINE, CMD_STEP = range(4)
@@ -178,7 +178,7 @@ def run_kernel(
     for k in range(n_steps):
         t = k * dt
         draws_at(k, rng, zeta_std, zeta_max, zeta_hold, sens_std, sens_hold, zeta, noise)
-        if every(k, ctrl_every):
+        if k % ctrl_every == 0:
             measure(x, noise, meas)
             command_at(cp, t, r4)
             for c in range(4):
@@ -188,9 +188,9 @@ def run_kernel(
                 th = diag[i * N_DA + D_THETA]
                 if abs(th) > metrics[MT_MAX_THETA_ABS + i]:
                     metrics[MT_MAX_THETA_ABS + i] = abs(th)
-        if every(k, metric_every):
+        if k % metric_every == 0:
             accumulate_sample(metrics, diag, theta_ideal, r4[3] - x[X_Z], k >= sup_start)
-        if record_every > 0 and every(k, record_every):
+        if record_every > 0 and k % record_every == 0:
             j = k // record_every
             if j < n_rec:
                 row = rec[j]

@@ -113,13 +113,11 @@ def prepare(
         )
     dt = cfg.run.dt_s
     pl = plant_of(cfg)
+    designs = {} if designs is None else designs
     key = (cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
-    if designs is None:
-        ctrl = build_controller(*key)
-    elif key in designs:
-        ctrl = designs[key]
-    else:
-        ctrl = designs[key] = build_controller(*key)
+    if key not in designs:
+        designs[key] = build_controller(*key)
+    ctrl = designs[key]
     cp = command_matrix(cfg)
     pz, s = cfg.perturbation, cfg.sensor
     zeta_std, sens_std = noise_stds(cfg)
