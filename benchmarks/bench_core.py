@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from quadmrac_offboard.config import load_config
+from quadmrac_offboard.common.config import load_config
 from quadmrac_offboard.control.build import build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.experiments.simulate import simulate, simulate_batch

@@ -14,9 +14,9 @@ from __future__ import annotations
 import statistics
 import time
 
-from quadmrac_offboard.config import bundled_config_path, load_config
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.common.fault_profile import load_profile, profile_from_table
 from quadmrac_offboard.faults.link import FaultPipe
-from quadmrac_offboard.faults.profile import load_profile, profile_from_table
 from quadmrac_offboard.faults.virtual_flight import fly_virtual
 
 N = 100_000

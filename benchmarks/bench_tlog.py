@@ -19,7 +19,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from quadmrac_offboard.mavlink.tlog_reader import read_attitude
+from quadmrac_offboard.logs.tlog_reader import read_attitude
 
 
 def pymavlink_attitude(path: Path) -> int:

@@ -9,13 +9,13 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.errors import QuadmracError
+from quadmrac_offboard.common.errors import QuadmracError
 
 
 def _reproduce(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from quadmrac_offboard.config import load_config
+    from quadmrac_offboard.common.config import load_config
     from quadmrac_offboard.experiments import figures, paper
 
     base = load_config(args.config)
@@ -43,7 +43,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from quadmrac_offboard.config import load_config
+    from quadmrac_offboard.common.config import load_config
     from quadmrac_offboard.experiments.calibrate import (
         CONFIRM_SEEDS,
         N_CONFIRM,
@@ -72,7 +72,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
 def _signing(args: argparse.Namespace) -> dict[str, Any]:
     """--signing-key / --require-signing as the codec's keyword arguments."""
-    from quadmrac_offboard.mavlink.codec import Signing, signing_key
+    from quadmrac_offboard.common.codec import Signing, signing_key
 
     if args.signing_key is None:
         if args.require_signing:
@@ -95,7 +95,7 @@ def _profile(args: argparse.Namespace) -> Any:
     """--faults FILE as a FaultProfile (None without the flag)."""
     if not getattr(args, "faults", None):
         return None
-    from quadmrac_offboard.faults.profile import load_profile
+    from quadmrac_offboard.common.fault_profile import load_profile
 
     return load_profile(args.faults)
 
@@ -106,8 +106,8 @@ def _add_faults(p: argparse.ArgumentParser, what: str) -> None:
 
 def _sim(args: argparse.Namespace) -> int:
 
-    from quadmrac_offboard.config import load_config
-    from quadmrac_offboard.mavlink.udp import parse_hostport
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.common.udp import parse_hostport
     from sim_bridge.server import SimServer
 
     cfg = load_config(args.config)
@@ -175,7 +175,7 @@ def _serve(
 def _fly(args: argparse.Namespace) -> int:
     import asyncio
 
-    from quadmrac_offboard.config import load_config
+    from quadmrac_offboard.common.config import load_config
     from quadmrac_offboard.offboard.app import FlyApp, write_summary
 
     overrides: dict[str, object] = {}
@@ -230,7 +230,7 @@ def _fly(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from quadmrac_offboard.config import bundled_config_path, load_config
+    from quadmrac_offboard.common.config import bundled_config_path, load_config
     from quadmrac_offboard.replay import run_replay, stream
 
     if not Path(args.file).is_file():
@@ -259,9 +259,9 @@ def _faults(args: argparse.Namespace) -> int:
     if not args.profile:
         raise QuadmracError("faults needs --profile FILE (the proxy) or the report subcommand")
 
-    from quadmrac_offboard.faults.profile import load_profile
+    from quadmrac_offboard.common.fault_profile import load_profile
+    from quadmrac_offboard.common.udp import parse_hostport
     from quadmrac_offboard.faults.runtime import FaultProxy
-    from quadmrac_offboard.mavlink.udp import parse_hostport
 
     profile = load_profile(args.profile)
     if args.seed is not None:

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.errors import ConfigError
 from quadmrac_offboard.experiments.kernel import command_at
 from quadmrac_offboard.experiments.simulate import command_matrix
 

@@ -42,13 +42,13 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.commands import CommandSource
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.common.kinematics import body_to_euler_rates, quaternion_to_euler
 from quadmrac_offboard.control.build import build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import D_XM0, N_DA
-from quadmrac_offboard.errors import QuadmracError
-from quadmrac_offboard.kinematics import body_to_euler_rates, quaternion_to_euler
-from quadmrac_offboard.mavlink.tlog_reader import (
+from quadmrac_offboard.logs.tlog_reader import (
     ATTITUDE_ID,
     Record,
     TlogReport,

@@ -17,10 +17,10 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.kinematics import quaternion_to_euler
-from quadmrac_offboard.mavlink.codec import Frame, thrust_body
-from quadmrac_offboard.mavlink.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
+from quadmrac_offboard.common.codec import Frame, thrust_body
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.kinematics import quaternion_to_euler
+from quadmrac_offboard.common.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
 from sim_bridge import telemetry as tm
 from sim_bridge.inner_loops import (
     N_SP,

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from quadmrac_offboard.jit import hot
+from quadmrac_offboard.common.jit import hot
 from sim_bridge.rng import normal
 
 

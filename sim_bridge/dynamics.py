@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from quadmrac_offboard.jit import hot
+from quadmrac_offboard.common.jit import hot
 
 X_PHI, X_PHI_D, X_THETA, X_THETA_D, X_PSI, X_PSI_D, X_Z, X_Z_D = range(8)
 X_W = 8  # first rotor speed

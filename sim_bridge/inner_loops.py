@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from quadmrac_offboard.kinematics import body_to_euler_rates
+from quadmrac_offboard.common.kinematics import body_to_euler_rates
 from sim_bridge.dynamics import X_PHI, X_PHI_D, X_Z, X_Z_D
 from sim_bridge.stepping import advance
 

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
 from sim_bridge.inner_loops import (
     IL_F_MAX,
     IL_MASS,

@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig, InitialConfig, PlantConfig
+from quadmrac_offboard.common.config import ExperimentConfig, InitialConfig, PlantConfig
 from sim_bridge import rng as rng_mod
 from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import (

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import uint64
 
-from quadmrac_offboard.jit import hot
+from quadmrac_offboard.common.jit import hot
 
 _GOLDEN = uint64(0x9E3779B97F4A7C15)
 _M1 = uint64(0xBF58476D1CE4E5B9)

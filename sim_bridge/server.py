@@ -21,11 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.faults.profile import FaultProfile
-from quadmrac_offboard.mavlink.codec import MavCodec, Signing
-from quadmrac_offboard.mavlink.tlog import TlogWriter
-from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint
+from quadmrac_offboard.common.codec import MavCodec, Signing
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.fault_profile import FaultProfile
+from quadmrac_offboard.common.tlog import TlogWriter
+from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
 from sim_bridge.vehicle_faults import VehicleFaults

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from quadmrac_offboard.jit import hot
+from quadmrac_offboard.common.jit import hot
 from sim_bridge.disturbances import draw_sensor_noise, draw_zeta
 from sim_bridge.dynamics import N_X, rk4_step
 

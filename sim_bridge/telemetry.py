@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.kinematics import euler_to_body_rates, euler_to_quaternion
+from quadmrac_offboard.common.kinematics import euler_to_body_rates, euler_to_quaternion
 
 # MAVLink stream ids this vehicle can send periodically.
 HEARTBEAT = 0

@@ -13,7 +13,7 @@ from collections import deque
 
 import numpy as np
 
-from quadmrac_offboard.faults.profile import (
+from quadmrac_offboard.common.fault_profile import (
     CHANNELS,
     PlantEvent,
     PlantFaults,

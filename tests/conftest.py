@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
-from quadmrac_offboard.config import ExperimentConfig, load_config
+from quadmrac_offboard.common.config import ExperimentConfig, load_config
 from tests.sim_process import SimProcess
 
 REPO = Path(__file__).resolve().parent.parent

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from quadmrac_offboard.mavlink.codec import Frame, MavCodec
+from quadmrac_offboard.common.codec import Frame, MavCodec
 
 
 class Client:

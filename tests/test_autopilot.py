@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from quadmrac_offboard.config import load_config
-from quadmrac_offboard.mavlink.params import INT32, REAL32
+from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.params import INT32, REAL32
 from sim_bridge.autopilot import AUTO, OFFBOARD, POSCTL, SUB_LAND, Autopilot
 from sim_bridge.plant_backend import PaperPlant
 from tests.mav_harness import Client
@@ -210,7 +210,7 @@ def test_attitude_setpoint_tilts_through_the_inner_loops(ap: Autopilot, gcs: Cli
     stream(ap, gcs, 1.2)
     command(ap, gcs, 176, 1, OFFBOARD)
     command(ap, gcs, 400, 1)
-    from quadmrac_offboard.kinematics import euler_to_quaternion
+    from quadmrac_offboard.common.kinematics import euler_to_quaternion
 
     q = list(euler_to_quaternion(0.1, -0.05, 0.2))
     for _ in range(500):  # 2 s

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.experiments.paper import RUNS, run_config
 from quadmrac_offboard.experiments.paper import exciting as paper_exciting
 from quadmrac_offboard.experiments.simulate import simulate, simulate_batch

@@ -8,7 +8,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.common.codec import MavCodec
 
 
 def random_args(cls: Any, rnd: random.Random) -> list[Any]:

@@ -12,8 +12,8 @@ import pytest
 
 from quadmrac_offboard.cli import main
 from quadmrac_offboard.commands import CommandSource, read_command_csv
-from quadmrac_offboard.config import load_config
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent
 

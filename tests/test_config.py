@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from quadmrac_offboard.config import load_config
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.errors import ConfigError
 
 
 def write(tmp_path: Path, text: str) -> Path:

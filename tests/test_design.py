@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import MracConfig, PlantConfig, ReferenceConfig
+from quadmrac_offboard.common.config import MracConfig, PlantConfig, ReferenceConfig
+from quadmrac_offboard.common.errors import DesignError
 from quadmrac_offboard.control.build import nominal_lambda, nominal_theta
 from quadmrac_offboard.control.design import design_axis, matching_gains, ultimate_bounds
-from quadmrac_offboard.errors import DesignError
 
 PLANT = PlantConfig()
 REF = ReferenceConfig()

@@ -14,9 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from quadmrac_offboard.errors import ConfigError
-from quadmrac_offboard.faults.link import FaultPipe
-from quadmrac_offboard.faults.profile import (
+from quadmrac_offboard.common.errors import ConfigError
+from quadmrac_offboard.common.fault_profile import (
     GilbertElliott,
     LinkFaults,
     Outage,
@@ -24,6 +23,7 @@ from quadmrac_offboard.faults.profile import (
     load_profile,
     profile_from_table,
 )
+from quadmrac_offboard.faults.link import FaultPipe
 from quadmrac_offboard.faults.runtime import FaultProxy
 
 N = 40_000
@@ -291,7 +291,7 @@ def test_no_single_bit_error_is_ever_acted_on() -> None:
     """Every single-bit corruption of a telemetry datagram (ATTITUDE + LOCAL_POSITION_NED,
     what the controller decodes) and of a setpoint: the receiving codec returns only frames
     byte-identical to ones that were sent, and counts a reject whenever it drops one."""
-    from quadmrac_offboard.mavlink.codec import MavCodec
+    from quadmrac_offboard.common.codec import MavCodec
     from quadmrac_offboard.offboard.session import WANTED_MSGIDS
 
     veh, ctl = MavCodec(1, 1), MavCodec(1, 191)

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from quadmrac_offboard.cli import main
-from quadmrac_offboard.config import bundled_config_path, load_config
-from quadmrac_offboard.faults.profile import load_profile
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.common.fault_profile import load_profile
 from quadmrac_offboard.faults.report import (
     Cell,
     breaking_points,

@@ -20,9 +20,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.common.fault_profile import FaultProfile, bundled_profiles, load_profile
 from quadmrac_offboard.control.layout import AXES
-from quadmrac_offboard.faults.profile import FaultProfile, bundled_profiles, load_profile
 from quadmrac_offboard.faults.runtime import FaultyEndpoint
 from quadmrac_offboard.offboard.app import FlyApp
 from quadmrac_offboard.offboard.demo import free_udp_port

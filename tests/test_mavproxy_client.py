@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from quadmrac_offboard.config import bundled_config_path, load_config
-from quadmrac_offboard.mavlink.tlog_reader import read_tlog
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.logs.tlog_reader import read_tlog
 from quadmrac_offboard.replay import replay_records
 from tests.sim_process import SimProcess
 

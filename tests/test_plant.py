@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from quadmrac_offboard.config import PlantConfig
+from quadmrac_offboard.common.config import PlantConfig
 from quadmrac_offboard.experiments.simulate import plant_of
 from sim_bridge import rng
 from sim_bridge.dynamics import (
@@ -21,7 +21,7 @@ from sim_bridge.dynamics import (
 
 
 def plant(**kw):  # type: ignore[no-untyped-def]
-    from quadmrac_offboard.config import ExperimentConfig
+    from quadmrac_offboard.common.config import ExperimentConfig
 
     return plant_of(ExperimentConfig(plant=PlantConfig(**kw)))
 

@@ -11,7 +11,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
 from sim_bridge.inner_loops import SP_ACTUATOR, SP_ATTITUDE, SP_HOLD, SP_LAND, SP_OFF, SP_RATES
 from sim_bridge.plant_backend import PaperPlant, PlantBackend
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from quadmrac_offboard.cli import main
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.control.build import build_controller, rate_loop_plant
 from quadmrac_offboard.offboard.signals import body_rate_command
 

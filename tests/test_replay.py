@@ -16,9 +16,9 @@ import pytest
 from pymavlink import mavutil
 
 from quadmrac_offboard.cli import main
-from quadmrac_offboard.config import bundled_config_path, load_config
-from quadmrac_offboard.mavlink.codec import MavCodec, frame_crc
-from quadmrac_offboard.mavlink.tlog_reader import payload_of, read_attitude, read_tlog
+from quadmrac_offboard.common.codec import MavCodec, frame_crc
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.logs.tlog_reader import payload_of, read_attitude, read_tlog
 from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import COLUMNS, replay_records, stream
 

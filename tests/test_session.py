@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import ExperimentConfig, bundled_config_path, load_config
-from quadmrac_offboard.mavlink.codec import Frame, MavCodec
+from quadmrac_offboard.common.codec import Frame, MavCodec
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.offboard.session import FlightSession, Phase
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant

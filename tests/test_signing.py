@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from quadmrac_offboard.mavlink.codec import MavCodec, Signing, signing_key
+from quadmrac_offboard.common.codec import MavCodec, Signing, signing_key
 from tests.sim_process import SimProcess
 
 KEY = signing_key("quadmrac test passphrase")

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 from pymavlink import mavutil
 
-from quadmrac_offboard.mavlink.codec import HEADER_V2, MavCodec, frame_crc
+from quadmrac_offboard.common.codec import HEADER_V2, MavCodec, frame_crc
 from tests.sim_process import SimProcess
 
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from quadmrac_offboard.mavlink.codec import MavCodec
-from quadmrac_offboard.mavlink.tlog import TlogWriter
+from quadmrac_offboard.common.codec import MavCodec
+from quadmrac_offboard.common.tlog import TlogWriter
 
 
 def test_multi_frame_datagram_becomes_one_record_per_frame(tmp_path: Path) -> None:

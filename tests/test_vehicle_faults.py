@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadmrac_offboard.config import ExperimentConfig, bundled_config_path, load_config
-from quadmrac_offboard.faults.profile import profile_from_table
-from quadmrac_offboard.mavlink.codec import MavCodec
+from quadmrac_offboard.common.codec import MavCodec
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.common.fault_profile import profile_from_table
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant
 from sim_bridge.vehicle_faults import VehicleFaults

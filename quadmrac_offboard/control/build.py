@@ -52,7 +52,12 @@ from quadmrac_offboard.control.layout import (
 )
 
 if TYPE_CHECKING:
-    from quadmrac_offboard.config import AltitudeConfig, MracConfig, PlantConfig, ReferenceConfig
+    from quadmrac_offboard.common.config import (
+        AltitudeConfig,
+        MracConfig,
+        PlantConfig,
+        ReferenceConfig,
+    )
 
 
 def nominal_lambda(plant: PlantConfig) -> np.ndarray:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from quadmrac_offboard.errors import DesignError
+from quadmrac_offboard.common.errors import DesignError
 
 FloatArray = np.ndarray
 

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.control.laws import (
     LAW_PROJECTION,
     clip_to_ball,
@@ -94,7 +95,6 @@ from quadmrac_offboard.control.layout import (
     S_YAW_UNWRAP,
     U_F,
 )
-from quadmrac_offboard.jit import hot
 
 TWO_PI = 2.0 * math.pi
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.control.layout import (
     D_ENORM,
     D_MU,
@@ -27,7 +28,6 @@ from quadmrac_offboard.control.layout import (
     S_THETA,
 )
 from quadmrac_offboard.control.step import control_step_into, reset_state
-from quadmrac_offboard.jit import hot
 from sim_bridge.disturbances import measure
 from sim_bridge.dynamics import N_X, X_Z, rk4_step
 from sim_bridge.stepping import draws_at
@@ -156,7 +156,7 @@ def run_kernel(
 
     ``work`` (WORK_SHAPE) and ``scratch`` (SCRATCH_SHAPE) are the caller's zeroed buffers:
     with them given the loop allocates nothing and needs no reference counting (see
-    :mod:`quadmrac_offboard.jit`)."""
+    :mod:`quadmrac_offboard.common.jit`)."""
     x = scratch[0, :N_X]
     state = scratch[1, :N_STATE]
     meas = scratch[2, :N_MEAS]

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.control.layout import AXES
 from quadmrac_offboard.experiments.calibrate import TABLE1
 from quadmrac_offboard.experiments.simulate import RunResult, simulate

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.config import AxisCommand, ExperimentConfig
+from quadmrac_offboard.common.config import AxisCommand, ExperimentConfig
+from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.control.build import ControllerVectors, axis_bounds, build_controller
 from quadmrac_offboard.control.layout import AXES
-from quadmrac_offboard.errors import QuadmracError
 from quadmrac_offboard.experiments.kernel import (
     CMD_CODES,
     K_AMP,

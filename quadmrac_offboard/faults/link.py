@@ -15,7 +15,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
-from quadmrac_offboard.faults.profile import LinkFaults
+from quadmrac_offboard.common.fault_profile import LinkFaults
 
 
 @dataclass

@@ -22,15 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig, bundled_config_path, load_config
-from quadmrac_offboard.control.layout import AXES
-from quadmrac_offboard.errors import QuadmracError
-from quadmrac_offboard.faults.profile import (
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.common.fault_profile import (
     FaultProfile,
     bundled_profiles,
     load_profile,
     profile_from_table,
 )
+from quadmrac_offboard.control.layout import AXES
 
 LAWS = ("emod", "sigma", "smooth_deadzone", "projection", "mrac", "none")
 # The laws without leakage diverge at 250 Hz with the paper's Γ ≈ 9500 even without a

@@ -13,9 +13,9 @@ import contextlib
 from collections.abc import Callable
 from typing import Any
 
+from quadmrac_offboard.common.fault_profile import FaultProfile, LinkFaults
+from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.link import FaultPipe, Origin
-from quadmrac_offboard.faults.profile import FaultProfile, LinkFaults
-from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint
 
 
 class PipeRunner:

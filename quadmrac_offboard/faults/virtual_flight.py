@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.codec import MavCodec
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.faults.link import FaultPipe, Origin
-from quadmrac_offboard.faults.profile import FaultProfile
-from quadmrac_offboard.mavlink.codec import MavCodec
 from quadmrac_offboard.offboard.session import (
     TRACE_COLUMNS,
     WANTED_MSGIDS,

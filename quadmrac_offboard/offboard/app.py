@@ -17,12 +17,12 @@ from typing import Any
 
 import numpy as np
 
-from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.faults.profile import FaultProfile
+from quadmrac_offboard.common.codec import MavCodec, Signing
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.fault_profile import FaultProfile
+from quadmrac_offboard.common.tlog import TlogWriter
+from quadmrac_offboard.common.udp import Addr, UdpEndpoint, parse_hostport
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
-from quadmrac_offboard.mavlink.codec import MavCodec, Signing
-from quadmrac_offboard.mavlink.tlog import TlogWriter
-from quadmrac_offboard.mavlink.udp import Addr, UdpEndpoint, parse_hostport
 from quadmrac_offboard.offboard.session import (
     TRACE_COLUMNS,
     WANTED_MSGIDS,

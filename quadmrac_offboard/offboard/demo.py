@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.config import bundled_config_path, load_config
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.control.layout import AXES
-from quadmrac_offboard.errors import QuadmracError
 
 METRICS = ("e_rms", "e_sup", "e_norm_discrete")
 
@@ -91,7 +91,7 @@ def run_demo(args: argparse.Namespace) -> int:
     clock = "realtime" if args.realtime else "lockstep"
     faults: list[str] = []
     if getattr(args, "faults", None):
-        from quadmrac_offboard.faults.profile import load_profile
+        from quadmrac_offboard.common.fault_profile import load_profile
 
         profile = load_profile(args.faults)  # fails here, naming the field, before any process
         if profile.has_link_faults and clock == "lockstep":

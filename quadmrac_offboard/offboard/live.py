@@ -31,6 +31,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from quadmrac_offboard.common.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.design import Bounds
 from quadmrac_offboard.control.laws import LAW_CODES, LAW_NAMES
@@ -42,7 +43,6 @@ from quadmrac_offboard.control.layout import (
     N_DA,
     P_LEAK_IMPLICIT,
 )
-from quadmrac_offboard.mavlink.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
 
 PARAM_MSGS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
 GAMMA_NAMES = ("MRAC_GAMMA_R", "MRAC_GAMMA_P", "MRAC_GAMMA_Y")

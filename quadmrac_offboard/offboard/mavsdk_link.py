@@ -33,9 +33,9 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadmrac_offboard.config import ExperimentConfig
-from quadmrac_offboard.kinematics import quaternion_to_euler
-from quadmrac_offboard.mavlink.codec import Frame
+from quadmrac_offboard.common.codec import Frame
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.kinematics import quaternion_to_euler
 from quadmrac_offboard.offboard.app import FlyApp
 from quadmrac_offboard.offboard.session import Phase
 

@@ -21,15 +21,15 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.commands import CommandSource
-from quadmrac_offboard.config import ExperimentConfig
+from quadmrac_offboard.common.codec import Frame
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.common.kinematics import euler_to_quaternion
 from quadmrac_offboard.control.build import axis_bounds, build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, D_ENORM, D_THETA, D_XM0, N_DA, U_F
-from quadmrac_offboard.errors import QuadmracError
 from quadmrac_offboard.experiments.kernel import MT_N, N_MT, accumulate_sample, command_at
 from quadmrac_offboard.experiments.simulate import command_matrix, metrics_from_vector
-from quadmrac_offboard.kinematics import euler_to_quaternion
-from quadmrac_offboard.mavlink.codec import Frame
 from quadmrac_offboard.offboard import signals
 from quadmrac_offboard.offboard.live import PARAM_MSGS, LiveLink
 

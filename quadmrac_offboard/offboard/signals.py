@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from quadmrac_offboard.common.kinematics import body_to_euler_rates, euler_to_body_rates
 from quadmrac_offboard.control.layout import N_MEAS, U_F, U_TX, U_TY, U_TZ
-from quadmrac_offboard.kinematics import body_to_euler_rates, euler_to_body_rates
 
 
 def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:

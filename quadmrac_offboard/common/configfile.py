@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.errors import ConfigError
 
 T = TypeVar("T")
 

@@ -7,7 +7,7 @@ frames, wall-clock jumps backwards and a torn last record. The reader walks the 
 itself (one pass, frames sliced by their length fields, CRC checked once) and resynchronises
 on the next plausible record after damage; everything it skips is counted under a reason
 in :attr:`TlogReport.skipped`, nothing is raised. Decoding to pymavlink messages is left
-to the caller (:class:`~quadmrac_offboard.mavlink.codec.MavCodec`), or skipped entirely
+to the caller (:class:`~quadmrac_offboard.common.codec.MavCodec`), or skipped entirely
 for the attitude stream (:func:`read_attitude`), which is what replay needs fast.
 """
 
@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadmrac_offboard.mavlink.codec import (
+from quadmrac_offboard.common.codec import (
     _CRC_EXTRA,
     HEADER_V1,
     HEADER_V2,
@@ -285,7 +285,7 @@ def _fast_attitude(
     buf: bytes, sysid: int | None
 ) -> tuple[np.ndarray, int, Counter[tuple[int, int]]] | None:
     global _EXTRA_TABLE
-    from quadmrac_offboard.mavlink.tlog_scan import scan_attitude
+    from quadmrac_offboard.logs.tlog_scan import scan_attitude
 
     if _EXTRA_TABLE is None:
         _EXTRA_TABLE = _crc_extra_table()

@@ -1,7 +1,7 @@
 """The experiment/controller configuration: frozen dataclasses, one unit and doc per field.
 
 Loaded from TOML by :func:`load_config`; an unknown key, a wrong type or an out-of-range
-value raises :class:`~quadmrac_offboard.errors.ConfigError` naming the field and the file.
+value raises :class:`~quadmrac_offboard.common.errors.ConfigError` naming the field and the file.
 ``configs/paper.toml`` holds the calibrated setup of the paper's experiments.
 """
 
@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from quadmrac_offboard.configfile import from_mapping, merge, param, read_toml
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.configfile import from_mapping, merge, param, read_toml
+from quadmrac_offboard.common.errors import ConfigError
 
 LawName = Literal["mrac", "sigma", "emod", "deadzone", "smooth_deadzone", "projection", "none"]
 CommandKind = Literal["constant", "square", "sine", "step"]
@@ -353,22 +353,53 @@ def _tuples_to_lists(v: Any) -> Any:
     return v
 
 
-PACKAGE_DATA = Path(__file__).parent / "data"
+def bundled_dir() -> Path:
+    """The bundled configurations and fault profiles: ``configs/`` of a source checkout
+    (an editable install reads them there), else the copy the wheel ships inside the
+    package (setup.py maps ``configs/`` to ``quadmrac_offboard/configs``). One source:
+    the repository's ``configs/``."""
+    package = Path(__file__).resolve().parent.parent
+    repo = package.parent / "configs"
+    return repo if (repo / "paper.toml").is_file() else package / "configs"
+
+
+def bundled_names() -> list[str]:
+    """Names of the bundled configurations (``paper.toml``, ``demo.toml``, ...)."""
+    return sorted(p.name for p in bundled_dir().glob("*.toml"))
 
 
 def bundled_config_path(name: str) -> Path:
-    """configs/NAME of a source checkout, else the copy installed with the package."""
-    repo = Path(__file__).resolve().parent.parent / "configs" / name
-    return repo if repo.exists() else PACKAGE_DATA / name
+    """A bundled configuration (or, with ``faults``, the profile folder) by name."""
+    return bundled_dir() / name
 
 
 def default_paper_config_path() -> Path:
     return bundled_config_path("paper.toml")
 
 
+def resolve_config(text: str | Path, what: str = "--config") -> Path:
+    """A config file the user named: the path if it exists, else the bundled config of
+    that name (``demo`` or ``demo.toml``); else a ConfigError naming both and the list."""
+    p = Path(text)
+    if p.is_file():
+        return p
+    if p.is_dir():
+        raise ConfigError(str(p), what, "is a directory, expected a TOML file")
+    if p.parent == Path("."):
+        for name in (p.name, p.name + ".toml"):
+            b = bundled_dir() / name
+            if b.is_file():
+                return b
+    raise ConfigError(
+        str(p),
+        what,
+        f"no such file, and no bundled config of that name (bundled: {', '.join(bundled_names())})",
+    )
+
+
 def _read_with_extends(p: Path, depth: int) -> dict[str, Any]:
-    """A TOML table; ``extends = "other.toml"`` (relative to the file) is read first and
-    this file's keys override it."""
+    """A TOML table; ``extends = "other.toml"`` (beside the file, else a bundled config of
+    that name) is read first and this file's keys override it."""
     table = read_toml(p)
     base = table.pop("extends", None)
     if base is None:
@@ -378,8 +409,16 @@ def _read_with_extends(p: Path, depth: int) -> dict[str, Any]:
     if depth > 8:
         raise ConfigError(str(p), "extends", "chain deeper than 8 files (a cycle?)")
     parent = (p.parent / base).resolve()
-    if not parent.exists() and (PACKAGE_DATA / base).exists():
-        parent = PACKAGE_DATA / base  # an installed copy extending a bundled one
+    if not parent.is_file():
+        bundled = bundled_dir() / base
+        if not bundled.is_file():
+            raise ConfigError(
+                str(p),
+                "extends",
+                f"{base!r}: no such file beside this one and no bundled config of that "
+                f"name (bundled: {', '.join(bundled_names())})",
+            )
+        parent = bundled  # a copy of a bundled config, extending its bundled base
     return merge(_read_with_extends(parent, depth + 1), table)
 
 

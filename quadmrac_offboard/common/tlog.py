@@ -11,7 +11,7 @@ from collections import Counter
 from pathlib import Path
 from typing import BinaryIO
 
-from quadmrac_offboard.mavlink.codec import split_frames
+from quadmrac_offboard.common.codec import split_frames
 
 _TS = struct.Struct(">Q")
 

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from quadmrac_offboard.configfile import from_mapping, merge, param, read_toml
-from quadmrac_offboard.errors import ConfigError
+from quadmrac_offboard.common.configfile import from_mapping, merge, param, read_toml
+from quadmrac_offboard.common.errors import ConfigError
 
 CHANNELS = ("phi", "phi_rate", "theta", "theta_rate", "psi", "psi_rate", "z", "vz")
 SensorKind = Literal["noise", "bias", "random_walk", "spikes", "stuck", "dropout", "delay"]
@@ -199,6 +199,6 @@ def load_profile(path: str | Path) -> FaultProfile:
 
 def bundled_profiles() -> list[Path]:
     """configs/faults/*.toml (or the installed copy), sorted by name."""
-    from quadmrac_offboard.config import bundled_config_path
+    from quadmrac_offboard.common.config import bundled_config_path
 
     return sorted(bundled_config_path("faults").glob("*.toml"))

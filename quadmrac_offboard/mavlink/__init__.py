@@ -1,1 +1,0 @@
-"""MAVLink without I/O (framing, decoding, signing, tlog) and a thin asyncio UDP adapter."""
