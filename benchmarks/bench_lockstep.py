@@ -19,7 +19,7 @@ import sys
 import time
 
 from quadmrac_offboard.common.codec import MavCodec
-from quadmrac_offboard.offboard.demo import free_udp_port
+from quadmrac_offboard.common.udp import free_udp_port
 
 HOVER = 1.79 * 9.81 / 40.0  # the paper's vehicle: m g / thrust_max
 

@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadmrac_offboard.offboard.demo import free_udp_port
+from quadmrac_offboard.common.udp import free_udp_port
 
 ATTITUDE_ID = 30
 SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)  # Linux: kernel receive timestamps

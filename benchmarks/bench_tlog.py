@@ -5,7 +5,8 @@
 Without a file, flies `quadmrac demo` (50 s) and uses its vehicle.tlog. Each reader runs
 5 times, alternating; medians are printed. pymavlink: `mavutil.mavlink_connection(file)`
 and `recv_match(type="ATTITUDE")` until the end, keeping (time_boot_ms, roll, pitch, yaw).
-Ours: `read_attitude(file)` (every record framed and CRC-checked; ATTITUDE unpacked).
+Ours: `read_tlog(file)` (every record framed and CRC-checked) and `messages(.., {ATTITUDE})`
+(the flight's codec decodes the ATTITUDE frames), as replay reads a log.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from quadmrac_offboard.logs.tlog_reader import read_attitude
+from quadmrac_offboard.logs.tlog_reader import TlogReport, messages, read_tlog
 
 
 def pymavlink_attitude(path: Path) -> int:
@@ -29,6 +30,15 @@ def pymavlink_attitude(path: Path) -> int:
         _ = (m.time_boot_ms, m.roll, m.pitch, m.yaw)
         n += 1
     return n
+
+
+def our_attitude(path: Path) -> tuple[int, TlogReport]:
+    buf, recs, rep = read_tlog(path)
+    n = 0
+    for _, m in messages(buf, recs, frozenset({30})):
+        _ = (m.time_boot_ms, m.roll, m.pitch, m.yaw)
+        n += 1
+    return n, rep
 
 
 def main() -> None:
@@ -50,14 +60,13 @@ def main() -> None:
         n_theirs = pymavlink_attitude(path)
         theirs.append(time.perf_counter() - t)
         t = time.perf_counter()
-        a, rep = read_attitude(path)
+        n_ours, rep = our_attitude(path)
         ours.append(time.perf_counter() - t)
-        n_ours = len(a)
     assert n_ours == n_theirs, (n_ours, n_theirs)
     mo, mt = statistics.median(ours), statistics.median(theirs)
     print(f"{path}: {rep.records} records, {n_ours} ATTITUDE")
     print(f"pymavlink recv_match loop: {mt:.3f} s = {n_theirs / mt:,.0f} ATTITUDE/s")
-    print(f"read_attitude:             {mo:.3f} s = {n_ours / mo:,.0f} ATTITUDE/s")
+    print(f"read_tlog + messages:      {mo:.3f} s = {n_ours / mo:,.0f} ATTITUDE/s")
     print(f"ratio: {mt / mo:.1f}x")
 
 

@@ -304,7 +304,7 @@ def _faults(args: argparse.Namespace) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from quadmrac_offboard.offboard.demo import run_demo
+    from quadmrac_offboard.demo import run_demo
 
     return run_demo(args)
 

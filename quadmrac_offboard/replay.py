@@ -4,7 +4,10 @@ Offline (``--out``): the chosen vehicle's ATTITUDE samples, with its altitude (t
 LOCAL_POSITION_NED, else GLOBAL_POSITION_INT's relative altitude, else ALTITUDE), go
 through the controller's step function (the same one ``fly`` and the batch simulator
 call) as fast as the file can be read. The result is what the MRAC would have commanded,
-one CSV row per attitude sample, with the recorded setpoints beside it.
+one row per attitude sample in the trace schema every flight uses (control/trace.py),
+with the recorded setpoints beside it. The frames are decoded by the flight's codec, the
+vehicle recognised, the measurement built, the rest state averaged and the flight scored
+by the flight's own helpers.
 
 Reference (``--reference``): ``auto`` takes the vehicle's own ATTITUDE_TARGET (what its
 pilot or offboard program asked for) when the log has it, else ``level``: level attitude
@@ -20,112 +23,76 @@ A log at a few Hz (a telemetry radio) would make one Euler step span 100-500 ms,
 with Γ in the thousands is unstable, so each interval longer than the control period is
 cut into equal sub-steps no longer than it, the measurement held (zero-order hold). The
 adaptation then runs on held samples: Θ̂ is indicative only below a few tens of Hz, and
-the summary says so. A gap longer than ``replay_gap_s`` (or a time_boot_ms reset, a
-reboot) resynchronises the reference models to the measured state instead of integrating
-across it.
+the summary says so. A gap longer than ``GAP_S`` (or a time_boot_ms reset, a reboot)
+resynchronises the reference models to the measured state instead of integrating across it.
 """
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import socket
-import struct
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
-from quadmrac_offboard.commands import CommandSource
+from quadmrac_offboard.common import px4
+from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
-from quadmrac_offboard.common.kinematics import body_to_euler_rates, quaternion_to_euler
-from quadmrac_offboard.control.build import build_controller
+from quadmrac_offboard.common.kinematics import quaternion_to_euler
+from quadmrac_offboard.control.build import axis_bounds, controller_for
 from quadmrac_offboard.control.controller import MracController
-from quadmrac_offboard.control.layout import D_XM0, N_DA
-from quadmrac_offboard.logs.tlog_reader import (
-    ATTITUDE_ID,
-    Record,
-    TlogReport,
-    payload_of,
-    read_tlog,
+from quadmrac_offboard.control.layout import AXES, N_MEAS, S_THETA, U_TX
+from quadmrac_offboard.control.reference import N_R
+from quadmrac_offboard.control.trace import (
+    N_TRACE,
+    TR_REC_ACT,
+    TR_REC_SP,
+    TR_SUBSTEPS,
+    TR_U,
+    TRACE_COLUMNS,
+    trace_row,
 )
+from quadmrac_offboard.logs.tlog_reader import Record, TlogReport, read_tlog
+from quadmrac_offboard.offboard import signals
+from quadmrac_offboard.offboard.commands import CommandSource
+from quadmrac_offboard.offboard.flight_record import FlightRecord
 from quadmrac_offboard.offboard.plots import _save, theta_hat_figure
+from quadmrac_offboard.results import write_trace_csv
 
+M = mavlink
 GAP_S = 1.0  # a longer hole in the attitude stream resynchronises the reference models
 LOW_RATE_HZ = 30.0  # below this the summary warns that Θ̂ is indicative only
-
-_S_ATT = (ATTITUDE_ID, "<Iffffff")
-_S_LPN = (32, "<Iffffff")  # time_boot_ms, x, y, z, vx, vy, vz
-_S_GPI = (33, "<IiiiihhhH")  # time_boot_ms, lat, lon, alt, relative_alt (mm), vx, vy, vz
-_S_ALT = (141, "<Qffffff")  # time_usec, monotonic, amsl, local, relative, terrain, bottom
-_S_ATT_TARGET = (83, "<I4fffffB")  # time_boot_ms, q[4], body rates, thrust, type_mask
-_S_SET_ATT = (82, "<I4fffffBBB")  # SET_ATTITUDE_TARGET
-_S_ACT_TARGET = (140, "<Q8fB")  # ACTUATOR_CONTROL_TARGET
-_S_SET_ACT = (139, "<Q8fBBB")  # SET_ACTUATOR_CONTROL_TARGET
-_STRUCTS = {
-    mid: struct.Struct(fmt)
-    for mid, fmt in (
-        _S_ATT,
-        _S_LPN,
-        _S_GPI,
-        _S_ALT,
-        _S_ATT_TARGET,
-        _S_SET_ATT,
-        _S_ACT_TARGET,
-        _S_SET_ACT,
-    )
+COLUMNS = TRACE_COLUMNS
+_NO_TRUTH = np.full(N_MEAS, np.nan)
+_ID = {
+    "hb": M.MAVLINK_MSG_ID_HEARTBEAT,
+    "att": M.MAVLINK_MSG_ID_ATTITUDE,
+    "lpn": M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "gpi": M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    "alt": M.MAVLINK_MSG_ID_ALTITUDE,
+    "att_target": M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+    "set_att": M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+    "act_target": M.MAVLINK_MSG_ID_ACTUATOR_CONTROL_TARGET,
+    "set_act": M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
 }
-
-COLUMNS = (
-    "t_s",
-    "time_boot_ms",
-    "phi",
-    "theta",
-    "psi",
-    "phi_d",
-    "theta_d",
-    "psi_d",
-    "z",
-    "r_roll",
-    "r_pitch",
-    "r_yaw",
-    "r_z",
-    "u_f",
-    "u_tx",
-    "u_ty",
-    "u_tz",
-    "xm_roll",
-    "xm_pitch",
-    "xm_yaw",
-    "theta_hat_roll",
-    "theta_hat_pitch",
-    "theta_hat_yaw",
-    "e_norm_roll",
-    "e_norm_pitch",
-    "e_norm_yaw",
-    "substeps",
-    "rec_target_roll",
-    "rec_target_pitch",
-    "rec_target_yaw",
-    "rec_target_thrust",
-    "rec_actuator_0",
-    "rec_actuator_1",
-    "rec_actuator_2",
-    "rec_actuator_3",
-)
+_WANTED = frozenset(_ID.values())
 
 
-def choose_vehicle(buf: bytes, recs: list[Record], sysid: int | None) -> tuple[int, int] | None:
+def choose_vehicle(
+    codec: MavCodec, buf: bytes, recs: list[Record], sysid: int | None
+) -> tuple[int, int] | None:
     """(sysid, compid) of the vehicle to replay: ``sysid``'s attitude source, else the
-    first autopilot heartbeat's system (type not GCS/companion, autopilot not INVALID),
-    else whoever sent the first ATTITUDE."""
-    att_sources = [(r.sysid, r.compid) for r in recs if r.msgid == ATTITUDE_ID]
+    first autopilot heartbeat's system (as the flight recognises one), else whoever sent
+    the first ATTITUDE."""
+    att_sources = [(r.sysid, r.compid) for r in recs if r.msgid == _ID["att"]]
     if not att_sources:
         return None
     if sysid is not None:
@@ -134,18 +101,57 @@ def choose_vehicle(buf: bytes, recs: list[Record], sysid: int | None) -> tuple[i
                 return s
         return None
     for r in recs:
-        if r.msgid == 0:
-            p = payload_of(buf, r, 9)
-            mav_type, autopilot = p[4], p[5]
-            if autopilot != 8 and mav_type not in (6, 18) and (r.sysid, r.compid) in att_sources:
+        if r.msgid == _ID["hb"] and (r.sysid, r.compid) in att_sources:
+            f = codec.decode_frame(buf[r.start : r.end])
+            if f is not None and px4.is_autopilot(f.msg):
                 return (r.sysid, r.compid)
     return att_sources[0]
 
 
 @dataclass
 class ReplayResult:
-    rows: list[list[float]]
+    rows: np.ndarray  # (N, N_TRACE): control/trace.py's columns
     summary: dict[str, Any]
+
+
+def _nan4() -> list[float]:
+    return [math.nan] * 4
+
+
+@dataclass
+class _Recorded:
+    """What the log says at the current instant (zero-order hold of each stream)."""
+
+    z: float = math.nan
+    vz: float = math.nan
+    alt_src: str = ""
+    armed: bool = False
+    streaming: bool = False  # a setpoint has been seen: fly's pre-arm averaging has begun
+    target: list[float] = field(default_factory=_nan4)  # roll, pitch, yaw, thrust
+    actuator: list[float] = field(default_factory=_nan4)
+
+
+def _record_message(rec: _Recorded, msg: Any, mid: int, vs: int) -> None:
+    """Update the held values from one decoded frame."""
+    if mid == _ID["set_act"]:  # setpoints sent *to* the vehicle: any sender, addressed to it
+        rec.streaming = True
+        if msg.target_system in (0, vs):
+            rec.actuator = [float(v) for v in msg.controls[:4]]
+    elif mid == _ID["set_att"]:
+        rec.streaming = True
+        if msg.target_system in (0, vs):
+            rec.target = [*quaternion_to_euler(*(float(v) for v in msg.q)), float(msg.thrust)]
+    elif mid == _ID["lpn"]:
+        rec.z, rec.vz, rec.alt_src = -float(msg.z), -float(msg.vz), "LOCAL_POSITION_NED"
+    elif mid == _ID["gpi"] and rec.alt_src != "LOCAL_POSITION_NED":
+        rec.z, rec.vz = msg.relative_alt / 1000.0, -msg.vz / 100.0
+        rec.alt_src = "GLOBAL_POSITION_INT"
+    elif mid == _ID["alt"] and rec.alt_src == "":
+        rec.z, rec.vz, rec.alt_src = float(msg.altitude_relative), 0.0, "ALTITUDE"
+    elif mid == _ID["att_target"]:
+        rec.target = [*quaternion_to_euler(*(float(v) for v in msg.q)), float(msg.thrust)]
+    elif mid == _ID["act_target"]:
+        rec.actuator = [float(v) for v in msg.controls[:4]]
 
 
 def replay_records(
@@ -160,172 +166,136 @@ def replay_records(
     """Run the recorded telemetry through the MRAC; pure (no files)."""
     if reference not in ("auto", "level", "config"):
         raise QuadmracError(f"--reference: expected auto, level or config, got {reference!r}")
-    vehicle = choose_vehicle(buf, recs, sysid)
+    codec = MavCodec(255, 190)  # decodes only: the ids are never sent
+    vehicle = choose_vehicle(codec, buf, recs, sysid)
     if vehicle is None:
         what = f"from system {sysid}" if sysid is not None else "at all"
         raise QuadmracError(f"{report.path}: no ATTITUDE {what} in the log; nothing to replay")
     vs, vc = vehicle
-    ctrl = MracController(build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude))
+    vectors = controller_for(cfg)
+    ctrl = MracController(vectors)
+    bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
+    score = FlightRecord(vectors.theta_ideal, bounds, cfg.metrics.sup_after_s)
     period = cfg.run.control_period_s
-    z = vz = math.nan
-    alt_src = ""
-    target = [math.nan] * 4
-    actuator = [math.nan] * 4
+    held = _Recorded()
     ref_src = "level (no ATTITUDE_TARGET in the log)"
-    has_target = reference == "auto" and any(r.msgid == 83 and r.sysid == vs for r in recs)
+    has_target = reference == "auto" and any(
+        r.msgid == _ID["att_target"] and r.sysid == vs for r in recs
+    )
     if has_target:
         ref_src = "ATTITUDE_TARGET of the vehicle"
     cp = CommandSource(cfg) if reference == "config" else None
     if cp is not None:
         ref_src = f"the configured commands from arming: {cp.description}"
-    armed = False
     t_arm_ms: int | None = None
-    streaming = False  # a setpoint has been seen: fly's pre-arm averaging has begun
-    rest_sum, rest_n = np.zeros(8), 0
-    rows: list[list[float]] = []
+    rest_sum, rest_n = np.zeros(N_MEAS), 0
+    rows: list[np.ndarray] = []
     t_prev_ms: int | None = None
     t0_ms: int | None = None
-    r4 = np.zeros(4)
+    r4 = np.zeros(N_R)
     resets = gaps = 0
     dts: list[float] = []
-    yaw0 = z0 = None
-    n_att = sum(1 for r in recs if r.msgid == ATTITUDE_ID and r.sysid == vs)
+    yaw0 = z0 = 0.0
+    n_att = sum(1 for r in recs if r.msgid == _ID["att"] and r.sysid == vs)
     done = 0
     for rec in recs:
         mid = rec.msgid
-        if mid == 0 and (rec.sysid, rec.compid) == vehicle:
-            armed = bool(payload_of(buf, rec, 9)[6] & 128)
+        if mid not in _WANTED:
             continue
-        st = _STRUCTS.get(mid)
-        if st is None:
+        ours = (rec.sysid, rec.compid) == vehicle
+        if mid == _ID["hb"]:
+            if ours:
+                f = codec.decode_frame(buf[rec.start : rec.end])
+                if f is not None:
+                    held.armed = px4.is_armed(f.msg)
             continue
-        if mid in (139, 82):  # setpoints sent *to* the vehicle: any sender, addressed to it
-            streaming = True
-            vals = st.unpack(payload_of(buf, rec, st.size))
-            if mid == 139 and vals[10] in (0, vs):
-                actuator = list(vals[1:5])
-            elif mid == 82 and vals[9] in (0, vs):
-                target = [*quaternion_to_euler(*vals[1:5]), vals[8]]
+        sent_to = mid in (_ID["set_act"], _ID["set_att"])
+        if not (sent_to or ours or (mid == _ID["att_target"] and rec.sysid == vs)):
             continue
-        if (rec.sysid, rec.compid) != vehicle and not (mid == 83 and rec.sysid == vs):
+        f = codec.decode_frame(buf[rec.start : rec.end])
+        if f is None:
             continue
-        vals = st.unpack(payload_of(buf, rec, st.size))
-        if mid == 32:
-            z, vz, alt_src = -vals[3], -vals[6], "LOCAL_POSITION_NED"
-        elif mid == 33 and alt_src != "LOCAL_POSITION_NED":
-            z, vz, alt_src = vals[4] / 1000.0, -vals[7] / 100.0, "GLOBAL_POSITION_INT"
-        elif mid == 141 and alt_src == "":
-            z, vz, alt_src = vals[4], 0.0, "ALTITUDE"
-        elif mid == 83:
-            target = [*quaternion_to_euler(*vals[1:5]), vals[8]]
-        elif mid == 140:
-            actuator = list(vals[1:5])
-        elif mid == ATTITUDE_ID:
-            done += 1
-            t_ms, roll, pitch, yaw, p, q, r = vals
-            if not all(math.isfinite(v) for v in (roll, pitch, yaw, p, q, r)):
-                continue  # counted below as a rejected measurement
-            dphi, dth, dpsi = body_to_euler_rates(roll, pitch, p, q, r)
-            zz = z if math.isfinite(z) else 0.0
-            vzz = vz if math.isfinite(vz) else 0.0
-            meas = np.array([roll, dphi, pitch, dth, yaw, dpsi, zz, vzz])
-            if yaw0 is None:
-                yaw0, z0 = yaw, zz
-                t0_ms = t_ms
-            if cp is not None:
-                if not armed:
-                    if streaming:
-                        rest_sum += meas
-                        rest_n += 1
-                    continue  # before arming there is no flight to command
-                if t_arm_ms is None:
-                    t_arm_ms = t0_ms = t_ms
-                    if rest_n:
-                        rest = rest_sum / rest_n
-                        rest[1::2] = 0.0
-                        rest[6] = meas[6]
-                        ctrl.reset(rest)
-                        t_prev_ms = None
-                cp.at((t_ms - t_arm_ms) / 1000.0, r4)
-            elif has_target and math.isfinite(target[0]):
-                r4[:] = (target[0], target[1], target[2], z0)
-            else:
-                r4[:] = (0.0, 0.0, yaw0, z0)
-            sub = 1
-            if t_prev_ms is None:
-                if not (cp is not None and rest_n):
-                    ctrl.reset(meas)
-                dt = period
-            elif t_ms < t_prev_ms:  # time_boot_ms went back: the vehicle rebooted
-                resets += 1
+        if mid != _ID["att"]:
+            _record_message(held, f.msg, mid, vs)
+            continue
+        done += 1
+        m = f.msg
+        t_ms = int(m.time_boot_ms)
+        zz = held.z if math.isfinite(held.z) else 0.0
+        vzz = held.vz if math.isfinite(held.vz) else 0.0
+        meas = signals.measurement(m, zz, vzz)
+        if not np.all(np.isfinite(meas)):
+            score.meas_rejected += 1
+            continue
+        if t0_ms is None:
+            yaw0, z0 = float(m.yaw), zz
+            t0_ms = t_ms
+        if cp is not None:
+            if not held.armed:
+                if held.streaming:
+                    rest_sum += meas
+                    rest_n += 1
+                continue  # before arming there is no flight to command
+            if t_arm_ms is None:
+                t_arm_ms = t0_ms = t_ms
+                if rest_n:
+                    ctrl.reset(signals.rest_state(rest_sum, rest_n, meas))
+                    t_prev_ms = None
+            cp.at((t_ms - t_arm_ms) / 1000.0, r4)
+        elif has_target and math.isfinite(held.target[0]):
+            r4[:] = (held.target[0], held.target[1], held.target[2], z0)
+        else:
+            r4[:] = (0.0, 0.0, yaw0, z0)
+        sub = 1
+        if t_prev_ms is None:
+            if not (cp is not None and rest_n):
                 ctrl.reset(meas)
+            dt = period
+        elif t_ms < t_prev_ms:  # time_boot_ms went back: the vehicle rebooted
+            resets += 1
+            ctrl.reset(meas)
+            dt = period
+        else:
+            dt = (t_ms - t_prev_ms) / 1000.0
+            if dt <= 0.0:
+                score.dt_rejected += 1
+                continue  # a duplicate sample
+            dts.append(dt)
+            if dt > GAP_S:
+                gaps += 1
+                ctrl.resync(meas)
                 dt = period
             else:
-                dt = (t_ms - t_prev_ms) / 1000.0
-                if dt <= 0.0:
-                    continue  # a duplicate sample
-                dts.append(dt)
-                if dt > GAP_S:
-                    gaps += 1
-                    ctrl.resync(meas)
-                    dt = period
-                else:
-                    sub = max(1, math.ceil(dt / period - 1e-9))
-            t_prev_ms = t_ms
-            for _ in range(sub):
-                u = ctrl.step(meas, r4, dt / sub)
-            d = ctrl.diag
-            th = ctrl.theta_hat
-            en = ctrl.e_norm()
-            assert t0_ms is not None
-            rows.append(
-                [
-                    (t_ms - t0_ms) / 1000.0,
-                    t_ms,
-                    roll,
-                    pitch,
-                    yaw,
-                    dphi,
-                    dth,
-                    dpsi,
-                    zz,
-                    *r4,
-                    *u,
-                    *(float(d[i * N_DA + D_XM0]) for i in range(3)),
-                    *th,
-                    *en,
-                    sub,
-                    *target,
-                    *actuator,
-                ]
-            )
-            if progress is not None and done % 2000 == 0:
-                progress(done, n_att)
+                sub = max(1, math.ceil(dt / period - 1e-9))
+        t_prev_ms = t_ms
+        for _ in range(sub):
+            u = ctrl.step(meas, r4, dt / sub)
+        t = (t_ms - t0_ms) / 1000.0
+        score.sample(t, meas, r4, u, ctrl.diag, False)
+        row = np.full(N_TRACE, np.nan)
+        trace_row(row, t, meas, _NO_TRUTH, r4, u, ctrl.diag, 0.0)
+        row[TR_SUBSTEPS] = sub
+        row[TR_REC_SP : TR_REC_SP + 4] = held.target
+        row[TR_REC_ACT : TR_REC_ACT + 4] = held.actuator
+        rows.append(row)
+        if progress is not None and done % 2000 == 0:
+            progress(done, n_att)
     if progress is not None:
         progress(n_att, n_att)
+    score.trace.clear()  # the rows above carry the recorded columns too
     rate = 1.0 / float(np.median(dts)) if dts else 0.0
-    arr = np.array(rows) if rows else np.zeros((0, len(COLUMNS)))
-    axes = {}
-    for i, ax in enumerate(("roll", "pitch", "yaw")):
-        col = COLUMNS.index(f"e_norm_{ax}")
-        e = arr[:, col] if len(arr) else np.zeros(1)
-        axes[ax] = {
-            "e_rms": float(np.sqrt(np.mean(e**2))),
-            "e_sup": float(np.max(np.abs(e))),
-            "theta_hat_final": float(arr[-1, COLUMNS.index(f"theta_hat_{ax}")])
-            if len(arr)
-            else 0.0,
-            "u_rms": float(np.sqrt(np.mean(arr[:, COLUMNS.index("u_tx") + i] ** 2)))
-            if len(arr)
-            else 0.0,
-        }
+    arr = np.array(rows) if rows else np.zeros((0, N_TRACE))
+    axes = score.axes_summary(ctrl.state[S_THETA : S_THETA + 3], period)
+    for i, ax in enumerate(AXES):
+        u_col = arr[:, TR_U + U_TX + i] if len(arr) else np.zeros(1)
+        axes[ax]["u_rms"] = float(np.sqrt(np.mean(u_col**2)))
     notes = []
     if rate and rate < LOW_RATE_HZ:
         notes.append(
             f"attitude at {rate:.1f} Hz: each interval is cut into sub-steps of "
             f"{period * 1000:g} ms on a held sample; Θ̂ is indicative only"
         )
-    if not alt_src:
+    if not held.alt_src:
         notes.append("no altitude in the log: z taken as 0, the altitude PID holds it")
     summary = {
         "file": report.path,
@@ -334,34 +304,25 @@ def replay_records(
         "duration_s": float(arr[-1, 0]) if len(arr) else 0.0,
         "attitude_rate_hz": rate,
         "reference": ref_src,
-        "altitude_source": alt_src or None,
+        "altitude_source": held.alt_src or None,
         "reboots": resets,
         "gaps_resynced": gaps,
         "axes": axes,
         "reader": report.as_dict(),
         "notes": notes,
     }
-    return ReplayResult(rows, summary)
+    return ReplayResult(arr, summary)
 
 
-def write_csv(rows: list[list[float]], path: Path) -> None:
-    with path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(COLUMNS)
-        for row in rows:
-            w.writerow([f"{v:.9g}" for v in row])
-
-
-def replay_plots(rows: list[list[float]], out: Path) -> list[Path]:
+def replay_plots(rows: np.ndarray, out: Path) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    if not rows:
+    if not len(rows):
         return []
-    a = np.array(rows)
-    c = {name: a[:, i] for i, name in enumerate(COLUMNS)}
+    c = {name: rows[:, i] for i, name in enumerate(COLUMNS)}
     t = c["t_s"]
     files = []
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
@@ -369,8 +330,8 @@ def replay_plots(rows: list[list[float]], out: Path) -> list[Path]:
         ax[i].plot(t, c[ang], lw=0.6, color="0.5", label="recorded attitude")
         ax[i].plot(t, c[f"xm_{name}"], lw=1.0, label="MRAC reference model")
         ax[i].plot(t, c[f"r_{name}"], lw=1.0, ls="--", color="k", label="reference r")
-        if np.isfinite(c[f"rec_target_{name}"]).any():
-            ax[i].plot(t, c[f"rec_target_{name}"], lw=0.8, ls=":", label="recorded target")
+        if np.isfinite(c[f"rec_sp_{name}"]).any():
+            ax[i].plot(t, c[f"rec_sp_{name}"], lw=0.8, ls=":", label="recorded target")
         ax[i].set_ylabel(f"{name} (rad)")
     ax[2].set_xlabel("time since the first attitude sample (s)")
     ax[0].legend(loc="upper center", bbox_to_anchor=(0.5, 1.3), ncol=4, fontsize=8)
@@ -380,7 +341,7 @@ def replay_plots(rows: list[list[float]], out: Path) -> list[Path]:
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for i, name in enumerate(("roll", "pitch", "yaw")):
         ax[i].plot(t, c[("u_tx", "u_ty", "u_tz")[i]], lw=0.8, label="MRAC command")
-        rec = c[f"rec_actuator_{i}"]
+        rec = c[f"rec_act_{i}"]
         if np.isfinite(rec).any():
             ax2 = ax[i].twinx()
             ax2.plot(t, rec, lw=0.6, color="C1", label="recorded actuator (normalised)")
@@ -431,7 +392,7 @@ def run_replay(
         if bar is not None:
             bar.close()
     out.mkdir(parents=True, exist_ok=True)
-    write_csv(res.rows, out / "replay.csv")
+    write_trace_csv(out / "replay.csv", res.rows)
     (out / "replay_summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
     figs = replay_plots(res.rows, out)
     s = res.summary
@@ -464,7 +425,7 @@ def stream(
     if not speed > 0:
         raise QuadmracError(f"--speed must be > 0, got {speed}")
     buf, recs, report = read_tlog(path)
-    vehicle = choose_vehicle(buf, recs, sysid)
+    vehicle = choose_vehicle(MavCodec(255, 190), buf, recs, sysid)
     if vehicle is None:
         raise QuadmracError(f"{path}: no ATTITUDE in the log; no vehicle to stream")
     vs = vehicle[0]

@@ -17,10 +17,24 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from quadmrac_offboard.common import px4
 from quadmrac_offboard.common.codec import Frame, thrust_body
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.kinematics import quaternion_to_euler
 from quadmrac_offboard.common.params import INT32, REAL32, ParamReply, ParamServer, ParamTable
+from quadmrac_offboard.common.px4 import (
+    ACRO,
+    ALTCTL,
+    AUTO,
+    MANUAL,
+    OFFBOARD,
+    POSCTL,
+    STABILIZED,
+    SUB_LAND,
+    SUB_LOITER,
+    SUB_RTL,
+    SUB_TAKEOFF,
+)
 from sim_bridge import telemetry as tm
 from sim_bridge.inner_loops import (
     N_SP,
@@ -35,32 +49,38 @@ from sim_bridge.inner_loops import (
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, PlantBackend
 from sim_bridge.vehicle_faults import VehicleFaults
 
-# PX4 main modes and AUTO sub modes (custom_mode = main << 16 | sub << 24).
-MANUAL, ALTCTL, POSCTL, AUTO, ACRO, OFFBOARD, STABILIZED = 1, 2, 3, 4, 5, 6, 7
-SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 2, 3, 4, 5, 6
+M = mavlink
+# The modes this vehicle flies (PX4's numbers: common/px4.py).
 MODE_NAMES = {
-    (MANUAL, 0): "MANUAL",
-    (ALTCTL, 0): "ALTCTL",
-    (POSCTL, 0): "POSCTL",
-    (AUTO, SUB_LOITER): "AUTO.LOITER",
-    (AUTO, SUB_LAND): "AUTO.LAND",
-    (AUTO, SUB_RTL): "AUTO.RTL",
-    (AUTO, SUB_TAKEOFF): "AUTO.TAKEOFF",
-    (OFFBOARD, 0): "OFFBOARD",
-    (STABILIZED, 0): "STABILIZED",
-    (ACRO, 0): "ACRO",
+    mode: px4.MODE_NAMES[mode]
+    for mode in (
+        (MANUAL, 0),
+        (ALTCTL, 0),
+        (POSCTL, 0),
+        (AUTO, SUB_LOITER),
+        (AUTO, SUB_LAND),
+        (AUTO, SUB_RTL),
+        (AUTO, SUB_TAKEOFF),
+        (OFFBOARD, 0),
+        (STABILIZED, 0),
+        (ACRO, 0),
+    )
 }
 NEEDS_RC = {MANUAL, STABILIZED, ACRO}
-BASE_CUSTOM = 1  # MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-BASE_ARMED = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 # Base-mode flags PX4 reports besides custom/armed (stabilise, guided, auto).
 BASE_EXTRA = {MANUAL: 64, ALTCTL: 80, POSCTL: 80, AUTO: 92, OFFBOARD: 28, STABILIZED: 80, ACRO: 64}
-FORCE_MAGIC = 21196  # param2 of ARM_DISARM that forces it
 
-MAV_RESULT_ACCEPTED, MAV_RESULT_TEMP_REJECTED, MAV_RESULT_DENIED = 0, 1, 2
-MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
-SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
-LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_LANDING = 1, 2, 4
+MAV_RESULT_ACCEPTED = M.MAV_RESULT_ACCEPTED
+MAV_RESULT_DENIED = M.MAV_RESULT_DENIED
+MAV_RESULT_UNSUPPORTED = M.MAV_RESULT_UNSUPPORTED
+SEV_CRITICAL, SEV_WARNING, SEV_INFO = (
+    M.MAV_SEVERITY_CRITICAL,
+    M.MAV_SEVERITY_WARNING,
+    M.MAV_SEVERITY_INFO,
+)
+LANDED_ON_GROUND = M.MAV_LANDED_STATE_ON_GROUND
+LANDED_IN_AIR = M.MAV_LANDED_STATE_IN_AIR
+LANDED_LANDING = M.MAV_LANDED_STATE_LANDING
 
 # Offboard-loss actions (COM_OBL_RC_ACT) and what this vehicle does for each.
 LOSS_ACTIONS = {
@@ -181,10 +201,14 @@ class Autopilot:
         return MODE_NAMES.get(self.mode, f"{self.mode}")
 
     def custom_mode(self) -> int:
-        return (self.mode[0] << 16) | (self.mode[1] << 24)
+        return px4.custom_mode(self.mode)
 
     def base_mode(self) -> int:
-        return BASE_CUSTOM | BASE_EXTRA.get(self.mode[0], 0) | (BASE_ARMED if self.armed else 0)
+        return (
+            px4.CUSTOM_MODE_ENABLED
+            | BASE_EXTRA.get(self.mode[0], 0)
+            | (px4.ARMED if self.armed else 0)
+        )
 
     def stream_ok(self) -> bool:
         """A setpoint stream at ≥ 2 Hz has been running for ≥ 1 s (PX4's OFFBOARD rule)."""
@@ -650,13 +674,17 @@ class Autopilot:
         if not self._for_us(f, ts, tc):
             return
         handler = {
-            400: self._cmd_arm,
-            176: self._cmd_set_mode,
-            511: self._cmd_message_interval,
-            512: self._cmd_request_message,
-            520: lambda f, p: self._send_once(f, 520, 148),
-            410: lambda f, p: self._send_once(f, 410, 242),
-            21: self._cmd_land,
+            M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            M.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_message_interval,
+            M.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda f, p: self._send_once(
+                f, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            ),
+            M.MAV_CMD_GET_HOME_POSITION: lambda f, p: self._send_once(
+                f, M.MAV_CMD_GET_HOME_POSITION, M.MAVLINK_MSG_ID_HOME_POSITION
+            ),
+            M.MAV_CMD_NAV_LAND: self._cmd_land,
         }.get(cmd)
         if handler is None:
             self.rejects["unsupported command"] += 1
@@ -666,30 +694,30 @@ class Autopilot:
 
     def _cmd_arm(self, f: Frame, p: list[float]) -> None:
         if not _finite(p[0]) or p[0] not in (0.0, 1.0):
-            self._ack(f, 400, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_DENIED)
             self.rejects["arm: param1 not 0 or 1"] += 1
             return
-        force = _finite(p[1]) and int(p[1]) == FORCE_MAGIC
+        force = _finite(p[1]) and int(p[1]) == px4.FORCE_MAGIC
         if p[0] == 1.0:
             if self.armed:
-                self._ack(f, 400, MAV_RESULT_ACCEPTED)
+                self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED)
                 return
             ok, why = self.armable()
             if not ok and not (force and self.landed):
-                self._ack(f, 400, MAV_RESULT_DENIED)
+                self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_DENIED)
                 self._event("arm_denied", f"Arming denied: {why}", SEV_CRITICAL)
                 return
-            self._ack(f, 400, MAV_RESULT_ACCEPTED)
+            self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED)
             self._arm()
         else:
             if not self.armed:
-                self._ack(f, 400, MAV_RESULT_ACCEPTED)
+                self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED)
                 return
             if not self.landed and not force:
-                self._ack(f, 400, MAV_RESULT_DENIED)
+                self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_DENIED)
                 self._event("disarm_denied", "Disarming denied: not landed", SEV_CRITICAL)
                 return
-            self._ack(f, 400, MAV_RESULT_ACCEPTED)
+            self._ack(f, M.MAV_CMD_COMPONENT_ARM_DISARM, MAV_RESULT_ACCEPTED)
             self._disarm("Disarmed by external command")
 
     def _try_mode(self, main: int, sub: int) -> tuple[int, str]:
@@ -715,11 +743,11 @@ class Autopilot:
 
     def _cmd_set_mode(self, f: Frame, p: list[float]) -> None:
         if not _finite(p[0], p[1], p[2]) or not int(p[0]) & 1:
-            self._ack(f, 176, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_DO_SET_MODE, MAV_RESULT_DENIED)
             self.rejects["set mode without custom-mode bit"] += 1
             return
         res, why = self._try_mode(int(p[1]), int(p[2]))
-        self._ack(f, 176, res)
+        self._ack(f, M.MAV_CMD_DO_SET_MODE, res)
         if res != MAV_RESULT_ACCEPTED:
             self._statustext(SEV_CRITICAL, f"Switching mode denied: {why}")
 
@@ -737,18 +765,18 @@ class Autopilot:
 
     def _cmd_land(self, f: Frame, p: list[float]) -> None:
         if not self.armed:
-            self._ack(f, 21, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_NAV_LAND, MAV_RESULT_DENIED)
             return
         res, _ = self._try_mode(AUTO, SUB_LAND)
-        self._ack(f, 21, res)
+        self._ack(f, M.MAV_CMD_NAV_LAND, res)
 
     def _cmd_message_interval(self, f: Frame, p: list[float]) -> None:
         if not _finite(p[0], p[1]):
-            self._ack(f, 511, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_DENIED)
             return
         mid, us = int(p[0]), p[1]
         if mid not in STREAM_RATE_FIELDS and mid not in FIXED_STREAMS and mid != tm.HOME_POSITION:
-            self._ack(f, 511, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_DENIED)
             return
         if us == 0:
             hz = self._default_rate(mid)
@@ -757,20 +785,20 @@ class Autopilot:
         else:
             hz = 1e6 / us
         if hz > MAX_RATE_HZ:
-            self._ack(f, 511, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_DENIED)
             self._statustext(SEV_WARNING, f"interval {us:.0f} us below 1000 us")
             return
         self._set_rate(mid, hz)
-        self._ack(f, 511, MAV_RESULT_ACCEPTED)
+        self._ack(f, M.MAV_CMD_SET_MESSAGE_INTERVAL, MAV_RESULT_ACCEPTED)
 
     def _cmd_request_message(self, f: Frame, p: list[float]) -> None:
         if not _finite(p[0]):
-            self._ack(f, 512, MAV_RESULT_DENIED)
+            self._ack(f, M.MAV_CMD_REQUEST_MESSAGE, MAV_RESULT_DENIED)
             return
-        self._send_once(f, 512, int(p[0]))
+        self._send_once(f, M.MAV_CMD_REQUEST_MESSAGE, int(p[0]))
 
     def _send_once(self, f: Frame, cmd: int, mid: int) -> None:
-        if mid == 148:
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._ack(f, cmd, MAV_RESULT_ACCEPTED)
             self.outbox.append(self._autopilot_version())
             return

@@ -122,13 +122,8 @@ def fly(
     dt: float,
     work: np.ndarray,
     rng: np.ndarray,
-    zeta_std: np.ndarray,
-    zeta_max: float,
-    zeta_hold: int,
-    sens_std: np.ndarray,
-    sens_hold: int,
-    zeta: np.ndarray,
-    noise: np.ndarray,
+    nm: np.ndarray,
+    dr: np.ndarray,
 ) -> int:
     """n physics steps under a set-point kind; u (in/out) is what the motors last got.
     Direct kinds (off, actuator) set u once; the others re-run the inner loops every
@@ -154,13 +149,8 @@ def fly(
             dt,
             work,
             rng,
-            zeta_std,
-            zeta_max,
-            zeta_hold,
-            sens_std,
-            sens_hold,
-            zeta,
-            noise,
+            nm,
+            dr,
         )
         if k < 0:
             return k

@@ -13,7 +13,7 @@ import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig, InitialConfig, PlantConfig
 from sim_bridge import rng as rng_mod
-from sim_bridge.disturbances import measure
+from sim_bridge.disturbances import N_DR, measure, noise_model
 from sim_bridge.dynamics import (
     MODEL_DECENTRALIZED,
     N_X,
@@ -117,6 +117,19 @@ def noise_stds(cfg: ExperimentConfig) -> tuple[np.ndarray, np.ndarray]:
     return zeta_std, sens_std
 
 
+def noise_model_of(cfg: ExperimentConfig, dt: float) -> np.ndarray:
+    """The noise model vector (sim_bridge.disturbances NM_*) of a config at physics step
+    dt: ζ and sensor-noise standard deviations, ζmax, the hold periods in steps."""
+    zeta_std, sens_std = noise_stds(cfg)
+    return noise_model(
+        zeta_std,
+        cfg.perturbation.zeta_max,
+        steps_of(cfg.perturbation.hold_s, dt),
+        sens_std,
+        steps_of(cfg.sensor.hold_s, dt),
+    )
+
+
 def initial_state(ini: InitialConfig, pl: np.ndarray) -> np.ndarray:
     """The plant state at t = 0 of a flight or batch run."""
     x0 = np.zeros(N_X)
@@ -162,16 +175,12 @@ class PaperPlant:
         self.il = inner_loop_vector(cfg, control_effectiveness(self.pl))
         self.ist = np.zeros(N_IS)
         self.inner_every = steps_of(cfg.vehicle.inner_period_s, self.dt)
-        self.zeta_std, self.sens_std = noise_stds(cfg)
-        self.zeta_max = cfg.perturbation.zeta_max
-        self.zeta_hold = steps_of(cfg.perturbation.hold_s, self.dt)
-        self.sens_hold = steps_of(cfg.sensor.hold_s, self.dt)
+        self.nm = noise_model_of(cfg, self.dt)
         self.x0 = initial_state(cfg.initial, self.pl)
         self.x = self.x0.copy()
         self.u = np.zeros(4)
         self.work = np.zeros((6, N_X))
-        self.zeta = np.zeros(6)
-        self.noise = np.zeros(8)
+        self.dr = np.zeros(N_DR)
         self._meas = np.zeros(8)
         self.k = 0
         self._sp = np.zeros(N_SP)
@@ -182,17 +191,7 @@ class PaperPlant:
         self.k = 0
         self.ist[:] = 0.0
         self.rng = rng_mod.new_state(self.cfg.run.seed, stream)
-        draws_at(
-            0,
-            self.rng,
-            self.zeta_std,
-            self.zeta_max,
-            self.zeta_hold,
-            self.sens_std,
-            self.sens_hold,
-            self.zeta,
-            self.noise,
-        )
+        draws_at(0, self.rng, self.nm, self.dr)
 
     def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
         self._sp[:] = sp[:N_SP]
@@ -210,13 +209,8 @@ class PaperPlant:
             self.dt,
             self.work,
             self.rng,
-            self.zeta_std,
-            self.zeta_max,
-            self.zeta_hold,
-            self.sens_std,
-            self.sens_hold,
-            self.zeta,
-            self.noise,
+            self.nm,
+            self.dr,
         )
         if k < 0:
             return False
@@ -227,7 +221,7 @@ class PaperPlant:
         return self.x[:8].copy()
 
     def measurement(self) -> np.ndarray:
-        measure(self.x, self.noise, self._meas)
+        measure(self.x, self.dr, self._meas)
         return self._meas.copy()
 
     def thrust_n(self) -> float:

@@ -9,21 +9,23 @@ import math
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.common.kinematics import euler_to_body_rates, euler_to_quaternion
 
+M = mavlink
 # MAVLink stream ids this vehicle can send periodically.
-HEARTBEAT = 0
-SYS_STATUS = 1
-ATTITUDE = 30
-ATTITUDE_QUATERNION = 31
-LOCAL_POSITION_NED = 32
-GLOBAL_POSITION_INT = 33
-HIGHRES_IMU = 105
-ALTITUDE = 141
-BATTERY_STATUS = 147
-HOME_POSITION = 242
-EXTENDED_SYS_STATE = 245
+HEARTBEAT = M.MAVLINK_MSG_ID_HEARTBEAT
+SYS_STATUS = M.MAVLINK_MSG_ID_SYS_STATUS
+ATTITUDE = M.MAVLINK_MSG_ID_ATTITUDE
+ATTITUDE_QUATERNION = M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION
+LOCAL_POSITION_NED = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+GLOBAL_POSITION_INT = M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+HIGHRES_IMU = M.MAVLINK_MSG_ID_HIGHRES_IMU
+ALTITUDE = M.MAVLINK_MSG_ID_ALTITUDE
+BATTERY_STATUS = M.MAVLINK_MSG_ID_BATTERY_STATUS
+HOME_POSITION = M.MAVLINK_MSG_ID_HOME_POSITION
+EXTENDED_SYS_STATE = M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
 # Emission order within one instant: ATTITUDE last, so a controller that runs on ATTITUDE
 # already holds this instant's position and altitude.
 EMIT_ORDER = (
@@ -101,7 +103,9 @@ def highres_imu(mav: Any, t_us: int, m: np.ndarray, thrust_n: float, mass: float
 
 
 def heartbeat(mav: Any, base_mode: int, custom_mode: int, system_status: int) -> Any:
-    return mav.heartbeat_encode(2, 12, base_mode, custom_mode, system_status, 3)
+    return mav.heartbeat_encode(
+        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode, custom_mode, system_status, 3
+    )
 
 
 def sys_status(mav: Any, armable: bool, voltage_mv: int, current_ca: int, remaining: int) -> Any:

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.offboard.demo import free_udp_port
+from quadmrac_offboard.common.udp import free_udp_port
 
 
 class SimProcess:

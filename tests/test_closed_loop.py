@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 
 from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.control.trace import TR_TRUE
 from quadmrac_offboard.experiments.paper import RUNS, run_config
 from quadmrac_offboard.experiments.paper import exciting as paper_exciting
 from quadmrac_offboard.experiments.simulate import simulate, simulate_batch
@@ -18,7 +20,7 @@ def exciting(cfg: ExperimentConfig) -> ExperimentConfig:
 
 def test_unperturbed_emod_converges_to_ideal_theta(paper_cfg: ExperimentConfig) -> None:
     r = simulate(exciting(paper_cfg))
-    t = r.col("t")
+    t = r.col("t_s")
     late = t >= 40.0
     for axis in ("roll", "pitch", "yaw"):
         ideal = r.metrics.axes[axis].theta_ideal
@@ -72,7 +74,8 @@ def test_plain_mrac_drifts_and_robust_laws_do_not(paper_cfg: ExperimentConfig, s
             # numbers near zero (the dead-zone's yaw Θ̃ creeps from 0.0006 to 0.0034 over
             # 200 s, reported in docs/reproduction.md)
             assert win[3] <= 1.5 * max(win[:3]) + 0.01, (law, ax, win)
-    assert np.max(np.abs(runs["projection"].trace[:, 19:22])) <= 0.2 + 1e-12
+    theta = np.stack([runs["projection"].col(f"theta_hat_{ax}") for ax in AXES])
+    assert np.max(np.abs(theta)) <= 0.2 + 1e-12
 
 
 def test_dead_zone_below_noise_floor_behaves_like_plain_mrac(paper_cfg: ExperimentConfig) -> None:
@@ -108,7 +111,8 @@ def test_decentralized_equals_full_model_without_gyro_and_limits(
     dec = base.replace(plant__model="decentralized")
     a = simulate(full)
     b = simulate(dec)
-    np.testing.assert_allclose(a.trace[:, 1:9], b.trace[:, 1:9], atol=1e-6)
+    true = slice(TR_TRUE, TR_TRUE + 8)  # the plant state
+    np.testing.assert_allclose(a.trace[:, true], b.trace[:, true], atol=1e-6)
 
 
 def test_paper_runs_stay_finite(paper_cfg: ExperimentConfig) -> None:

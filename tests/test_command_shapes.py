@@ -7,7 +7,7 @@ import math
 from hypothesis import given
 from hypothesis import strategies as st
 
-from quadmrac_offboard.experiments.kernel import _square_high
+from quadmrac_offboard.control.reference import square_high as _square_high
 
 
 @given(tau=st.floats(0.0, 1e4), period=st.floats(0.01, 100.0))

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from quadmrac_offboard.cli import main
-from quadmrac_offboard.commands import CommandSource, read_command_csv
 from quadmrac_offboard.common.config import load_config
 from quadmrac_offboard.common.errors import ConfigError
+from quadmrac_offboard.offboard.commands import CommandSource, read_command_csv
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -105,7 +105,7 @@ def test_no_vehicle_fails_cleanly_after_the_connect_timeout(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from quadmrac_offboard.cli import main
-    from quadmrac_offboard.offboard.demo import free_udp_port
+    from quadmrac_offboard.common.udp import free_udp_port
 
     cfg = tmp_path / "c.toml"
     cfg.write_text("[offboard]\nconnect_timeout_s = 1.0\n")

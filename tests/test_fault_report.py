@@ -29,10 +29,10 @@ def test_virtual_flight_is_reproducible_and_sees_the_true_error() -> None:
     cfg = load_config(SUITE)
     prof = load_profile(bundled_config_path("faults") / "sensor_bias_walk.toml")
     a, b = fly_virtual(cfg, prof, 8.0), fly_virtual(cfg, prof, 8.0)
-    assert np.array_equal(a.trace, b.trace) and a.link == b.link
+    assert np.array_equal(a.trace, b.trace, equal_nan=True) and a.link == b.link
     # The roll bias (0.03 rad from 5 s) is invisible to e once the loop has settled on the
     # biased angle, but not to the true error.
-    from quadmrac_offboard.offboard.session import TRACE_COLUMNS as C
+    from quadmrac_offboard.control.trace import TRACE_COLUMNS as C
 
     t = a.trace[:, 0]
     late = t > 6.5

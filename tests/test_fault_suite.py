@@ -22,11 +22,11 @@ import pytest
 
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.fault_profile import FaultProfile, bundled_profiles, load_profile
+from quadmrac_offboard.common.udp import free_udp_port
 from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.control.trace import TRACE_COLUMNS, core_finite
 from quadmrac_offboard.faults.runtime import FaultyEndpoint
 from quadmrac_offboard.offboard.app import FlyApp
-from quadmrac_offboard.offboard.demo import free_udp_port
-from quadmrac_offboard.offboard.session import TRACE_COLUMNS
 from tests.sim_process import SimProcess
 
 pytestmark = pytest.mark.faults
@@ -91,7 +91,7 @@ def check_healthy(f: Flight) -> None:
     assert s["error"] is None and s["phase"] == "DONE", (s["error"], s["events"])
     kinds = [e["kind"] for e in f.vehicle["events"]]
     assert "crash" not in kinds
-    assert f.trace.size and np.all(np.isfinite(f.trace))
+    assert f.trace.size and core_finite(f.trace)
     # The trace runs to the flight's end (a failsafe and its recovery included).
     assert f.trace[-1, 0] > load_config(SUITE_CFG).run.duration_s - 0.1
 
@@ -292,7 +292,7 @@ def test_long_soak_noise_and_loss_no_drift(tmp_path: Path) -> None:
     f = fly(tmp_path / "run", path, cfg=cfg)
     s = f.summary
     assert s["error"] is None and s["phase"] == "DONE"
-    assert np.all(np.isfinite(f.trace)) and f.trace[-1, 0] > 119.9
+    assert core_finite(f.trace) and f.trace[-1, 0] > 119.9
     check_theta_bounded(f, cfg)
     t = f.trace[:, 0]
     for i, ax in enumerate(AXES):

@@ -8,14 +8,26 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadmrac_offboard.control import laws
-from quadmrac_offboard.control.update_laws import (
-    DeadZone,
-    EMod,
-    PlainMRAC,
-    Projection,
-    SigmaMod,
-    SmoothDeadZone,
-)
+
+
+def rate(
+    law: str,
+    theta: float,
+    phi: float,
+    epb: float,
+    e_norm: float,
+    gamma: float,
+    sigma: float = 0.0,
+    e0: float = 0.01,
+    delta: float = 0.9,
+    theta_max: float = 1.0,
+    eps: float = 0.1,
+) -> float:
+    """Θ̂̇ of the compiled law ``law`` (the step function's own code)."""
+    r, _ = laws.law_rate(
+        laws.LAW_CODES[law], theta, phi, epb, e_norm, gamma, sigma, e0, delta, theta_max, eps
+    )
+    return float(r)
 
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
 positive = st.floats(min_value=1e-3, max_value=1e4)
@@ -26,21 +38,21 @@ def test_emod_damping_vanishes_at_zero_error(
     theta: float, phi: float, sigma: float, gamma: float
 ) -> None:
     # e = 0 gives eᵀPB = 0 and ‖e‖ = 0: the e-mod leakage σ|eᵀPB|Θ̂ is gone with the error.
-    assert EMod(sigma).rate(theta, phi, 0.0, 0.0, gamma) == 0.0
+    assert rate("emod", theta, phi, 0.0, 0.0, gamma, sigma) == 0.0
 
 
 @given(theta=finite, phi=finite, epb=finite, sigma=st.floats(0, 10), gamma=positive)
 def test_emod_is_mrac_plus_error_scaled_leakage(
     theta: float, phi: float, epb: float, sigma: float, gamma: float
 ) -> None:
-    plain = PlainMRAC().rate(theta, phi, epb, abs(epb), gamma)
-    emod = EMod(sigma).rate(theta, phi, epb, abs(epb), gamma)
+    plain = rate("mrac", theta, phi, epb, abs(epb), gamma)
+    emod = rate("emod", theta, phi, epb, abs(epb), gamma, sigma)
     assert math.isclose(plain - emod, gamma * sigma * abs(epb) * theta, rel_tol=1e-9, abs_tol=1e-6)
 
 
 @given(theta=finite, sigma=st.floats(0.001, 10), gamma=positive)
 def test_sigma_mod_leaks_even_at_zero_error(theta: float, sigma: float, gamma: float) -> None:
-    r = SigmaMod(sigma).rate(theta, 1.0, 0.0, 0.0, gamma)
+    r = rate("sigma", theta, 1.0, 0.0, 0.0, gamma, sigma)
     assert math.isclose(r, -gamma * sigma * theta, rel_tol=1e-12, abs_tol=1e-12)
 
 
@@ -63,8 +75,8 @@ def test_smooth_deadzone_mu_limits(e0: float, delta: float, frac: float) -> None
 
 @given(theta=finite, phi=finite, epb=finite, e_norm=st.floats(0, 0.0099))
 def test_deadzone_stops_inside(theta: float, phi: float, epb: float, e_norm: float) -> None:
-    assert DeadZone(0.01).rate(theta, phi, epb, e_norm, 100.0) == 0.0
-    assert SmoothDeadZone(0.01, 0.9).rate(theta, phi, epb, min(e_norm, 0.009), 100.0) == 0.0
+    assert rate("deadzone", theta, phi, epb, e_norm, 100.0, e0=0.01) == 0.0
+    assert rate("smooth_deadzone", theta, phi, epb, min(e_norm, 0.009), 100.0) == 0.0
 
 
 @settings(max_examples=200)
@@ -78,11 +90,11 @@ def test_deadzone_stops_inside(theta: float, phi: float, epb: float, e_norm: flo
 def test_projection_keeps_theta_in_ball(
     theta_max: float, start: float, ys: list[float], dt: float, gamma: float
 ) -> None:
-    law = Projection(theta_max, 0.1)
     theta = start * theta_max
     for y in ys:
         # Φ eᵀPB = y; the discrete law: Euler step of Γ Proj(Θ̂, y), then the ball clip
-        theta = laws.clip_to_ball(theta + dt * law.rate(theta, 1.0, y, abs(y), gamma), theta_max)
+        step = rate("projection", theta, 1.0, y, abs(y), gamma, theta_max=theta_max)
+        theta = laws.clip_to_ball(theta + dt * step, theta_max)
         assert abs(theta) <= theta_max
 
 

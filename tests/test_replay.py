@@ -18,11 +18,24 @@ from pymavlink import mavutil
 from quadmrac_offboard.cli import main
 from quadmrac_offboard.common.codec import MavCodec, frame_crc
 from quadmrac_offboard.common.config import bundled_config_path, load_config
-from quadmrac_offboard.logs.tlog_reader import payload_of, read_attitude, read_tlog
+from quadmrac_offboard.control.trace import core_finite
+from quadmrac_offboard.logs.tlog_reader import messages, read_tlog
 from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import COLUMNS, replay_records, stream
 
 T0 = 1_765_000_000_000_000  # a 2025 timestamp (µs)
+
+
+def read_attitude(path: Path, sysid: int = 1) -> np.ndarray:
+    """(t_us, time_boot_ms, roll, pitch, yaw) of a system's ATTITUDE, as our reader and
+    codec see them."""
+    buf, recs, _ = read_tlog(path)
+    rows = [
+        (r.t_us, m.time_boot_ms, m.roll, m.pitch, m.yaw)
+        for r, m in messages(buf, recs, frozenset({30}))
+        if r.sysid == sysid
+    ]
+    return np.array(rows, dtype=float)
 
 
 def rec(frame: bytes, t_us: int) -> bytes:
@@ -77,7 +90,7 @@ def test_reader_survives_what_real_files_contain(tmp_path: Path) -> None:
         "truncated record at end": 1,
     }
     assert rep.time_backwards == 1 and rep.signed_unverified == 1 and rep.shared_timestamp == 1
-    a, _ = read_attitude(path)
+    a = read_attitude(path)
     assert list(a[:, 1]) == [10, 20, 50, 60, 64]  # system 1 only; damaged ones left out
 
 
@@ -89,21 +102,14 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_reader_agrees_with_pymavlink(flight: Path) -> None:
-    ours, rep = read_attitude(flight / "vehicle.tlog")
+    ours = read_attitude(flight / "vehicle.tlog")
+    _, _, rep = read_tlog(flight / "vehicle.tlog")
     log = mavutil.mavlink_connection(str(flight / "vehicle.tlog"))
     theirs = []
     while (m := log.recv_match(type="ATTITUDE")) is not None:
         theirs.append((m.time_boot_ms, m.roll, m.pitch, m.yaw))
     assert not rep.skipped and len(ours) == len(theirs) > 1500
     assert np.array_equal(ours[:, 1:5], np.array(theirs))
-    # The compiled clean-file path and the careful reader give the same rows.
-    buf, recs, _ = read_tlog(flight / "vehicle.tlog")
-    careful = [
-        (r.t_us, *struct.unpack("<Iffffff", payload_of(buf, r, 28)))
-        for r in recs
-        if r.msgid == 30 and r.sysid == 1
-    ]
-    assert np.array_equal(ours, np.array(careful, dtype=float))
 
 
 def test_replay_of_our_flight_reproduces_its_commands(flight: Path, tmp_path: Path) -> None:
@@ -121,14 +127,14 @@ def test_replay_of_our_flight_reproduces_its_commands(flight: Path, tmp_path: Pa
     assert rc == 0
     got = read_trace(out / "replay.csv")
     flown = read_trace(flight / "trace.csv")
-    n = len(flown["t"])
+    n = len(flown["t_s"])
     assert len(got["t_s"]) >= n
-    assert np.allclose(got["t_s"][:n], flown["t"], atol=1e-9)
+    assert np.allclose(got["t_s"][:n], flown["t_s"], atol=1e-9)
     for k in ("u_tx", "u_ty", "u_tz"):
         peak = np.max(np.abs(flown[k]))
         assert np.max(np.abs(got[k][:n] - flown[k])) < 0.01 * peak, k
     # The recorded setpoints (the controller's SET_ACTUATOR_CONTROL_TARGET) sit beside.
-    assert np.isfinite(got["rec_actuator_0"][10:]).all()
+    assert np.isfinite(got["rec_act_0"][10:]).all()
     s = json.loads((out / "replay_summary.json").read_text())
     assert s["vehicle"] == {"sysid": 1, "compid": 1} and s["attitude_rate_hz"] == 250.0
     for f in ("replay_attitude.png", "replay_commands.png", "replay_theta_hat.png"):
@@ -158,8 +164,7 @@ def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: P
     a = np.array(res.rows)
     col = {name: i for i, name in enumerate(COLUMNS)}
     assert a[:, col["substeps"]].max() >= 60  # 250 ms cut into 4 ms steps
-    computed = a[:, : col["substeps"]]  # the rec_* columns are NaN until a setpoint is seen
-    assert np.isfinite(computed).all()
+    assert core_finite(a)  # the rec_* columns are NaN until a setpoint is seen
     theta = a[:, col["theta_hat_roll"] : col["theta_hat_yaw"] + 1]
     # Θ̂ bounded (10 is 200x the ideal |Θ| = 0.05): the sub-steps kept explicit Euler stable.
     assert np.max(np.abs(theta)) < 10.0
@@ -225,5 +230,5 @@ def test_mavlogdump_reads_our_tlogs(flight: Path) -> None:
         )
         assert out.returncode == 0, out.stderr
         n = sum(1 for line in out.stdout.splitlines() if "ATTITUDE" in line)
-        ours, _ = read_attitude(flight / name)
+        ours = read_attitude(flight / name)
         assert n == len(ours) > 1000, (name, n, len(ours))

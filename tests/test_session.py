@@ -45,7 +45,7 @@ class Loop:
                 g = self.to_ctrl(f)
                 if g is not None:
                     out += self.s.on_frame(g, self.wall)
-        out += self.s.on_tick(self.wall)
+        out += self.s.on_timer(self.wall)
         self.sent += out
         for m in out:
             for f in self.vc.feed(self.cc.pack(m)):
@@ -165,7 +165,7 @@ def test_nan_telemetry_is_rejected_and_nothing_nan_is_sent(cfg: ExperimentConfig
     lp.to_ctrl = _attitude_tamper(nan_every_tenth)
     lp.until_done()
     assert lp.s.phase == Phase.DONE
-    assert lp.s.meas_rejected > 0
+    assert lp.s.record.meas_rejected > 0
     for m in lp.sent:
         if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET":
             assert all(math.isfinite(v) for v in m.controls)
@@ -185,7 +185,7 @@ def test_duplicate_and_backward_timestamps(cfg: ExperimentConfig) -> None:
 
     lp.to_ctrl = _attitude_tamper(tamper)
     lp.until_done()
-    assert lp.s.dt_rejected >= 1
+    assert lp.s.record.dt_rejected >= 1
     assert "time_reset" in [e["kind"] for e in lp.s.events]
 
 
@@ -219,7 +219,7 @@ def test_link_loss_holds_then_resynchronises(cfg: ExperimentConfig) -> None:
     assert np.array_equal(lp.s.ctrl.theta_hat, theta_before)  # adaptation frozen
     lp.run(0.2)
     assert "link_recovered" in [e["kind"] for e in lp.s.events]
-    assert lp.s.losses == 1 and 0.3 < lp.s.lost_s < 0.6
+    assert lp.s.record.losses == 1 and 0.3 < lp.s.record.lost_s < 0.6
     # Back, but the vehicle's mode is unknown (a failsafe's mode change could have been
     # lost with the link): it controls with Θ̂ frozen until a heartbeat says OFFBOARD.
     assert lp.s.frozen and np.array_equal(lp.s.ctrl.theta_hat, theta_before)
@@ -270,7 +270,7 @@ def test_failsafe_recovery_after_an_outage(cfg: ExperimentConfig, recovery: str)
     theta = lp.s.ctrl.theta_hat.copy()
     _cut(lp, 1.6)  # > COM_OF_LOSS_T = 1 s: the vehicle fails safe to Position
     assert [e.kind for e in lp.ap.events].count("offboard_lost") == 1
-    assert lp.s.losses == 1 and np.array_equal(lp.s.ctrl.theta_hat, theta)
+    assert lp.s.record.losses == 1 and np.array_equal(lp.s.ctrl.theta_hat, theta)
     lp.until_done()
     kinds = [e["kind"] for e in lp.s.events]
     assert "left_offboard" in kinds and lp.s.phase == Phase.DONE, lp.s.error

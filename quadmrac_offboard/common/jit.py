@@ -5,6 +5,10 @@ compiled function increfs every array argument on entry and decrefs it on exit, 
 view it takes; those are atomic instructions, and in the 1 kHz loop they were 60 % of the
 control step's time (210 ns -> 60 ns without them). A function compiled this way cannot
 allocate or return arrays, which none of these does: they write into arrays they are given.
+
+``_nrt`` is numba's own, underscored option: a numba without it gets the kernels compiled
+with reference counting (the same results, slower; tests/test_jit.py compiles a kernel both
+ways). pyproject.toml bounds numba to the versions this was measured with.
 """
 
 from __future__ import annotations
@@ -16,9 +20,24 @@ from numba import njit
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-# ``_nrt`` is numba's own (underscored) option, absent from its type stubs.
-_OPTIONS: dict[str, Any] = {"cache": True, "_nrt": False}
-_hot = njit(**_OPTIONS)
+
+def has_nrt_option() -> bool:
+    """Whether this numba accepts ``_nrt`` (an internal option: its home may move)."""
+    try:
+        from numba.core.cpu import CPUTargetOptions
+    except ImportError:  # pragma: no cover - a numba that reorganised its internals
+        return False
+    return hasattr(CPUTargetOptions, "_nrt")
+
+
+def compile_options(nrt_option: bool) -> dict[str, Any]:
+    """njit options for the hot kernels: cached, and without reference counting when the
+    option exists."""
+    return {"cache": True, "_nrt": False} if nrt_option else {"cache": True}
+
+
+OPTIONS = compile_options(has_nrt_option())
+_hot = njit(**OPTIONS)
 
 
 def hot(fn: F) -> F:
@@ -26,4 +45,4 @@ def hot(fn: F) -> F:
     return cast(F, _hot(fn))
 
 
-__all__ = ["hot"]
+__all__ = ["OPTIONS", "compile_options", "has_nrt_option", "hot"]

@@ -12,6 +12,13 @@ CHAIN_S = 0.005  # longest stretch of busy polling before the event loop runs ag
 RCVBUF = 4 * 1024 * 1024  # the default buffer holds a few hundred small datagrams
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that nobody holds now (for loopback tools and tests)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def parse_hostport(text: str, what: str) -> Addr:
     """'HOST:PORT' -> (host, port), with an error naming the flag."""
     host, sep, port = text.rpartition(":")

@@ -54,10 +54,16 @@ from quadmrac_offboard.control.layout import (
 if TYPE_CHECKING:
     from quadmrac_offboard.common.config import (
         AltitudeConfig,
+        ExperimentConfig,
         MracConfig,
         PlantConfig,
         ReferenceConfig,
     )
+
+# Outputs the controller is built for, and those that design each axis against the
+# autopilot's closed rate loop instead of the paper's torque-driven double integrator.
+BUILT_OUTPUTS = ("actuator", "rates", "attitude")
+RATE_OUTPUTS = ("rates",)
 
 
 def nominal_lambda(plant: PlantConfig) -> np.ndarray:
@@ -195,6 +201,26 @@ def build_controller(
         theta0=np.asarray(mrac.theta0, dtype=float),
         designs=(designs[0], designs[1], designs[2]),
         theta_ideal=theta_ideal,
+    )
+
+
+def controller_for(cfg: ExperimentConfig, output: str | None = None) -> ControllerVectors:
+    """The controller a config describes, for ``output`` (default ``cfg.offboard.output``):
+    the rates output designs each axis against the autopilot's closed rate loop, the
+    torque and attitude outputs against the paper's model. The flight, replay and the
+    batch simulator all build their controller here."""
+    out = cfg.offboard.output if output is None else output
+    if out not in BUILT_OUTPUTS:
+        raise ValueError(f"output {out!r}: expected one of {list(BUILT_OUTPUTS)}")
+    rates = out in RATE_OUTPUTS
+    o = cfg.offboard
+    return build_controller(
+        cfg.plant,
+        cfg.reference,
+        cfg.mrac,
+        cfg.altitude,
+        rate_loop_tau=o.rate_loop_tau_s if rates else None,
+        rate_limit=o.rate_limit_rad_s if rates else None,
     )
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from quadmrac_offboard.control.build import ControllerVectors
 from quadmrac_offboard.control.laws import LAW_CODES
 from quadmrac_offboard.control.layout import (
+    C_FREEZE,
     D_ENORM,
     D_MEAS_BAD,
     D_THETA,
@@ -62,7 +63,7 @@ class MracController:
         m[:] = meas
         c = self._cmd
         c[: len(cmd)] = cmd
-        c[4] = 1.0 if freeze else 0.0
+        c[C_FREEZE] = 1.0 if freeze else 0.0
         if not self.initialised:
             reset_state(self.state, m, self.vectors.theta0)
         control_step_into(self.axp, self.alt, self.state, m, c, dt, self.u, self.diag)

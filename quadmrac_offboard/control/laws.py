@@ -2,8 +2,8 @@
 
 Each law gives Θ̂̇ from (Θ̂, Φ, eᵀPB, ‖e‖) and its parameters. The kernels are numba
 ``njit`` functions so that the batch simulator, the online controller and replay call the
-very same code; :mod:`quadmrac_offboard.control.update_laws` wraps them as small strategy
-objects for Python callers.
+very same code; a law is chosen per axis by its code (``LAW_CODES``) in the parameter
+vector.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ control, replay) at the same cost. Every index has a name here; nothing else har
 from __future__ import annotations
 
 AXES = ("roll", "pitch", "yaw")
+AX_ROLL, AX_PITCH, AX_YAW = range(3)
 N_AXES = 3
 
 # Measurement vector (what the vehicle reports), SI units, z positive up.

@@ -31,7 +31,13 @@ from quadmrac_offboard.control.layout import (
     A_KP,
     A_MASS,
     A_MIN_COS,
+    AX_PITCH,
+    AX_ROLL,
+    AX_YAW,
     C_FREEZE,
+    C_R_PITCH,
+    C_R_ROLL,
+    C_R_YAW,
     C_Z_REF,
     D_ALT_E,
     D_ALT_I,
@@ -94,6 +100,9 @@ from quadmrac_offboard.control.layout import (
     S_YAW_RAW,
     S_YAW_UNWRAP,
     U_F,
+    U_TX,
+    U_TY,
+    U_TZ,
 )
 
 TWO_PI = 2.0 * math.pi
@@ -345,13 +354,15 @@ def control_step_into(
     if adapt and state[S_RM_DT] != dt:
         _ref_model_transition(axp, state, dt)
     # Regressors Φi of (18)-(20): the coupling terms.
-    u_out[1] = axis_step(
-        axp, state, 0, meas[M_PHI], phi_d, cmd[0], theta_d * psi_d, dt, adapt, diag
+    u_out[U_TX] = axis_step(
+        axp, state, AX_ROLL, meas[M_PHI], phi_d, cmd[C_R_ROLL], theta_d * psi_d, dt, adapt, diag
     )
-    u_out[2] = axis_step(
-        axp, state, 1, meas[M_THETA], theta_d, cmd[1], phi_d * psi_d, dt, adapt, diag
+    u_out[U_TY] = axis_step(
+        axp, state, AX_PITCH, meas[M_THETA], theta_d, cmd[C_R_PITCH], phi_d * psi_d, dt, adapt, diag
     )
-    u_out[3] = axis_step(axp, state, 2, psi, psi_d, cmd[2], phi_d * theta_d, dt, adapt, diag)
+    u_out[U_TZ] = axis_step(
+        axp, state, AX_YAW, psi, psi_d, cmd[C_R_YAW], phi_d * theta_d, dt, adapt, diag
+    )
     u_out[U_F] = altitude_pid(alt, state, meas, cmd[C_Z_REF], dt, adapt, diag)
     for k in range(N_U):
         state[S_U_LAST + k] = u_out[k]

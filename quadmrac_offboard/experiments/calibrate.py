@@ -18,7 +18,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from quadmrac_offboard.common.config import ExperimentConfig
-from quadmrac_offboard.experiments.simulate import RunMetrics, simulate_batch
+from quadmrac_offboard.control.scoring import RunMetrics
+from quadmrac_offboard.experiments.simulate import simulate_batch
 
 # PAPER.md §5, Table 1: e-mod, σ = 0.01, perturbed, ζmax = 0.25.
 TABLE1 = {

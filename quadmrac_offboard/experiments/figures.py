@@ -20,7 +20,7 @@ FIG1_NOTE = (
     "model, so it settles off Θ; without it Θ̂ -> Θ (supp01_theta_hat_nogyro.png)"
 )
 
-_ANGLE = {"roll": ("phi", "φ"), "pitch": ("theta", "θ"), "yaw": ("psi", "ψ")}
+_ANGLE = {"roll": ("true_phi", "φ"), "pitch": ("true_theta", "θ"), "yaw": ("true_psi", "ψ")}
 _TORQUE = {
     "roll": ("u_tx", "u1 = τx (N)"),
     "pitch": ("u_ty", "u2 = τy (N)"),
@@ -37,7 +37,7 @@ def _save(fig: Any, path: Path) -> Path:
 
 def theta_hat(r: RunResult, title: str, path: Path, note: str = "") -> Path:
     fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-    t = r.col("t")
+    t = r.col("t_s")
     for ax, name in zip(axs, AXES, strict=True):
         ax.plot(t, r.col(f"theta_hat_{name}"), label="Θ̂ (estimate)")
         ax.axhline(r.metrics.axes[name].theta_ideal, color="k", ls="--", label="Θ (ideal)")
@@ -62,7 +62,7 @@ def theta_hat(r: RunResult, title: str, path: Path, note: str = "") -> Path:
 def tracking(r: RunResult, axis: str, title: str, path: Path) -> Path:
     col, sym = _ANGLE[axis]
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    t = r.col("t")
+    t = r.col("t_s")
     ax.plot(t, r.col(f"r_{axis}"), color="0.6", lw=1, label="command r")
     ax.plot(t, r.col(f"xm_{axis}"), "--", color="k", lw=1.2, label=f"reference model {sym}m")
     ax.plot(t, r.col(col), lw=1, label=f"response {sym}")
@@ -77,7 +77,7 @@ def tracking(r: RunResult, axis: str, title: str, path: Path) -> Path:
 
 def errors(r: RunResult, title: str, path: Path) -> Path:
     fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-    t = r.col("t")
+    t = r.col("t_s")
     for ax, name in zip(axs, AXES, strict=True):
         ax.plot(t, r.col(f"e_norm_{name}"), lw=0.8, label="‖e(t)‖")
         ax.set_ylabel(f"‖e‖ {name}")
@@ -90,7 +90,7 @@ def errors(r: RunResult, title: str, path: Path) -> Path:
 
 def torques(r: RunResult, title: str, path: Path) -> Path:
     fig, axs = plt.subplots(3, 1, figsize=(7, 6), sharex=True)
-    t = r.col("t")
+    t = r.col("t_s")
     for ax, name in zip(axs, AXES, strict=True):
         col, label = _TORQUE[name]
         ax.plot(t, r.col(col), lw=0.8, label=label)

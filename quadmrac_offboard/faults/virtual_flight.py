@@ -19,13 +19,9 @@ import numpy as np
 from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
+from quadmrac_offboard.control.trace import TR_THETA, TR_TRUE, TR_XM, core_finite
 from quadmrac_offboard.faults.link import FaultPipe, Origin
-from quadmrac_offboard.offboard.session import (
-    TRACE_COLUMNS,
-    WANTED_MSGIDS,
-    FlightSession,
-    Phase,
-)
+from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, steps_of
 from sim_bridge.server import batch_frames, warm_up
@@ -33,14 +29,15 @@ from sim_bridge.vehicle_faults import VehicleFaults
 
 TICK_S = 0.001  # resolution of the virtual clock (link delays, the watchdog)
 SETUP_LIMIT_S = 30.0  # vehicle time allowed before the flight starts
-XM_COLS = [TRACE_COLUMNS.index(f"xm_{ax}") for ax in ("roll", "pitch", "yaw")]
-THETA_COLS = [TRACE_COLUMNS.index(f"theta_hat_{ax}") for ax in ("roll", "pitch", "yaw")]
+XM_COLS = [TR_XM + 2 * i for i in range(3)]  # the reference models' angles
+THETA_COLS = [TR_THETA + i for i in range(3)]
+TRUE_ANGLE_COLS = [TR_TRUE + 2 * i for i in range(3)]  # true φ, θ, ψ
 
 
 @dataclass
 class VirtualFlightResult:
     summary: dict[str, Any]
-    trace: np.ndarray  # the session's trace rows (session.TRACE_COLUMNS)
+    trace: np.ndarray  # the session's trace rows (control/trace.py), true angles filled
     vehicle_events: list[dict[str, Any]]
     failsafes: list[dict[str, Any]]
     link: dict[str, dict[str, float]]
@@ -74,6 +71,8 @@ def fly_virtual(
     down = FaultPipe(profile.down, profile.seed, "down", origin=origin)
     tick = steps_of(TICK_S, ap.dt)
     h = tick * ap.dt
+    # The session's timer runs every half control period (at most 10 ms) of virtual time:
+    # the cadence the fault report's results were measured with.
     watchdog_every = max(1, round(min(0.01, cfg.run.control_period_s / 2) / h))
     limit = SETUP_LIMIT_S + duration + 20.0
     crashed = False
@@ -99,25 +98,26 @@ def fly_virtual(
                 replies += session.on_frame(f, now)
         k += 1
         if k % watchdog_every == 0:
-            replies += session.on_tick(now)
-        session.gcs_out.clear()  # no ground station on this link
+            replies += session.on_timer(now)
+        session.gcs.outbox.clear()  # no ground station on this link
         for d in _datagrams(cc, replies):
             up.push(now, d)
         if now > limit or (session.phase == Phase.WAIT_VEHICLE and now > SETUP_LIMIT_S):
-            session._fail(f"virtual flight did not finish in {limit:g} s of vehicle time")
-    trace = np.array(session.trace) if session.trace else np.zeros((0, 1))
+            session.abort(f"virtual flight did not finish in {limit:g} s of vehicle time")
+    trace = session.record.trace_array()
     events = [{"t_s": round(e.t_s, 4), "kind": e.kind, "text": e.text} for e in ap.events]
     rejects = dict(vc.rejects)
     rejects.update(ap.rejects)
     summary = session.summary()
+    rec = session.record
     summary["link"] = {
-        "losses": session.losses,
-        "lost_s": session.lost_s,
+        "losses": rec.losses,
+        "lost_s": rec.lost_s,
         "rejected": dict(cc.rejects),
-        "loss_detect_s": session.loss_detect_s,
+        "loss_detect_s": rec.loss_detect_s,
     }
     crashed = crashed or any(e["kind"] == "crash" for e in events)
-    if trace.size and not np.all(np.isfinite(trace)):
+    if not core_finite(trace):
         crashed = True
     truth = np.full((len(session.trace), 3), np.nan)
     true_e: dict[str, float] = {ax: float("nan") for ax in ("roll", "pitch", "yaw")}
@@ -127,6 +127,7 @@ def fly_virtual(
             x = truth_at.get(t0_ms + round(row[0] * 1000))
             if x is not None:
                 truth[i] = x
+        trace[:, TRUE_ANGLE_COLS] = truth
         xm = trace[:, [XM_COLS[0], XM_COLS[1], XM_COLS[2]]]
         ok = np.all(np.isfinite(truth), axis=1)
         for j, ax in enumerate(("roll", "pitch", "yaw")):

@@ -7,8 +7,8 @@ frames, wall-clock jumps backwards and a torn last record. The reader walks the 
 itself (one pass, frames sliced by their length fields, CRC checked once) and resynchronises
 on the next plausible record after damage; everything it skips is counted under a reason
 in :attr:`TlogReport.skipped`, nothing is raised. Decoding to pymavlink messages is left
-to the caller (:class:`~quadmrac_offboard.common.codec.MavCodec`), or skipped entirely
-for the attitude stream (:func:`read_attitude`), which is what replay needs fast.
+to the caller (:class:`~quadmrac_offboard.common.codec.MavCodec`), frame by frame: replay
+decodes only the messages it reads.
 """
 
 from __future__ import annotations
@@ -18,8 +18,7 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
+from typing import Any
 
 from quadmrac_offboard.common.codec import (
     _CRC_EXTRA,
@@ -29,6 +28,7 @@ from quadmrac_offboard.common.codec import (
     SIGNATURE_LEN,
     STX_V1,
     STX_V2,
+    MavCodec,
     x25,
 )
 
@@ -229,75 +229,16 @@ def read_tlog(path: str | Path) -> tuple[bytes, list[Record], TlogReport]:
     return buf, list(iter_records(buf, report)), report
 
 
-# ---------------------------------------------------------------- the attitude stream
-ATTITUDE_ID = 30
-_ATT = struct.Struct("<Iffffff")
-
-
-def payload_of(buf: bytes, r: Record, size: int) -> bytes:
-    """A record's payload, MAVLink 2's trailing-zero truncation undone to ``size`` bytes."""
-    hl = HEADER_V2 if r.version == 2 else HEADER_V1
-    p = buf[r.start + hl : r.start + hl + buf[r.start + 1]]
-    return p if len(p) >= size else p + bytes(size - len(p))
-
-
-def read_attitude(path: str | Path, sysid: int | None = None) -> tuple[np.ndarray, TlogReport]:
-    """ATTITUDE of one system as an (N, 8) array: t_us, time_boot_ms, roll, pitch, yaw,
-    rollspeed, pitchspeed, yawspeed. ``sysid`` None: the first system that sends it.
-
-    A clean file goes through a compiled scanner (every record framed by its length and
-    CRC-checked, ATTITUDE unpacked, no message objects); at the first thing it does not
-    expect (damage, a shared record, an unknown id) the whole file is read again by the
-    careful reader below, which counts what it skips."""
-    buf = Path(path).read_bytes()
-    fast = _fast_attitude(buf, sysid)
-    if fast is not None:
-        fast_rows, n_records, systems = fast
-        report = TlogReport(path=str(path), bytes=len(buf), records=n_records)
-        report.systems.update(systems)
-        return fast_rows, report
-    report = TlogReport(path=str(path))
-    recs = list(iter_records(buf, report))
-    rows: list[tuple[float, ...]] = []
+def messages(
+    buf: bytes, recs: list[Record], wanted: frozenset[int] | None = None
+) -> Iterator[tuple[Record, Any]]:
+    """(record, decoded message) for the records whose id is in ``wanted`` (all if None),
+    decoded by the flight's codec; a frame it cannot decode is left out (the reader has
+    checked every CRC already, so that is a payload pymavlink rejects)."""
+    codec = MavCodec(255, 190)  # decodes only: its ids are never sent
     for r in recs:
-        if r.msgid != ATTITUDE_ID:
+        if wanted is not None and r.msgid not in wanted:
             continue
-        if sysid is None:
-            sysid = r.sysid
-        if r.sysid != sysid:
-            continue
-        rows.append((r.t_us, *_ATT.unpack(payload_of(buf, r, _ATT.size))))
-    out = np.array(rows, dtype=float) if rows else np.zeros((0, 8))
-    return out, report
-
-
-def _crc_extra_table() -> np.ndarray:
-    t = np.full(max(_CRC_EXTRA) + 1, -1, dtype=np.int64)
-    for mid, extra in _CRC_EXTRA.items():
-        t[mid] = extra
-    return t
-
-
-_EXTRA_TABLE: np.ndarray | None = None
-
-
-def _fast_attitude(
-    buf: bytes, sysid: int | None
-) -> tuple[np.ndarray, int, Counter[tuple[int, int]]] | None:
-    global _EXTRA_TABLE
-    from quadmrac_offboard.logs.tlog_scan import scan_attitude
-
-    if _EXTRA_TABLE is None:
-        _EXTRA_TABLE = _crc_extra_table()
-    data = np.frombuffer(buf, dtype=np.uint8)
-    out = np.empty((len(buf) // 30 + 1, 8))
-    sys_count = np.zeros(256 * 256, dtype=np.int64)
-    n_rows, n_records, ok = scan_attitude(
-        data, _EXTRA_TABLE, -1 if sysid is None else sysid, TS_MIN_US, TS_MAX_US, out, sys_count
-    )
-    if not ok:
-        return None
-    systems: Counter[tuple[int, int]] = Counter()
-    for k in np.nonzero(sys_count)[0]:
-        systems[(int(k) >> 8, int(k) & 0xFF)] = int(sys_count[k])
-    return out[:n_rows].copy(), int(n_records), systems
+        f = codec.decode_frame(buf[r.start : r.end])
+        if f is not None:
+            yield r, f.msg

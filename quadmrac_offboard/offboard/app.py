@@ -1,15 +1,16 @@
 """``quadmrac fly``: the session over a real UDP socket (pymavlink's dialect for the bytes).
 
 Event-driven: every datagram is decoded and handed to the session at once, and what it
-returns is sent before the next datagram is read; a 10 ms wall-clock tick runs the
-telemetry watchdog and the heartbeat fallback.
+returns is sent before the next datagram is read; one timer, armed at the session's
+``next_deadline()``, runs the telemetry watchdog, the heartbeat fallback and the connect
+timeout.
 """
 
 from __future__ import annotations
 
 import asyncio
-import csv
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -23,12 +24,8 @@ from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.tlog import TlogWriter
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint, parse_hostport
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
-from quadmrac_offboard.offboard.session import (
-    TRACE_COLUMNS,
-    WANTED_MSGIDS,
-    FlightSession,
-    Phase,
-)
+from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
+from quadmrac_offboard.results import write_trace_csv
 
 
 def parse_url(url: str) -> tuple[str, Addr]:
@@ -75,6 +72,8 @@ class FlyApp:
         self._fly_t0: float | None = None  # wall time of the first and last flight step
         self._fly_t1 = 0.0
         self.gcs_peers: dict[Addr, float] = {}
+        self._timer: asyncio.TimerHandle | None = None
+        self._timer_at = math.inf
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
@@ -93,10 +92,11 @@ class FlyApp:
     def _send_gcs(self) -> None:
         """What the session queued for ground stations, to every other peer heard in the
         last 10 s (a GCS talks to the controller's port directly, or via a router)."""
-        s = self.session
-        if not s.gcs_out:
+        box = self.session.gcs.outbox
+        if not box:
             return
-        msgs, s.gcs_out = s.gcs_out, []
+        msgs = box[:]
+        box.clear()
         now = time.monotonic()
         peers = [a for a, seen in self.gcs_peers.items() if now - seen < 10.0 and a != self.vehicle]
         for m in msgs:
@@ -123,9 +123,33 @@ class FlyApp:
         if addr != self.vehicle:
             self.gcs_peers[addr] = time.monotonic()
         self._send_gcs()
-        if s.phase in (Phase.DONE, Phase.FAILED):
+        self._after_input()
+
+    def _after_input(self) -> None:
+        """After anything the session handled: the end, the progress bar, the timer."""
+        if self.session.finished:
             self._done.set()
         self._tick_bar()
+        self._rearm()
+
+    def _rearm(self) -> None:
+        """Arm the one timer at the session's next deadline (an armed earlier one stays:
+        it fires, finds nothing due, and re-arms)."""
+        d = self.session.next_deadline()
+        if d is None or d >= self._timer_at:
+            return
+        if self._timer is not None:
+            self._timer.cancel()
+        self._timer_at = d
+        self._timer = asyncio.get_running_loop().call_at(d, self._fire)
+
+    def _fire(self) -> None:
+        self._timer = None
+        self._timer_at = math.inf
+        # the loop's clock is time.monotonic(), the session's wall clock
+        self._send(self.session.on_timer(time.monotonic()))
+        self._send_gcs()
+        self._after_input()
 
     def _tick_bar(self) -> None:
         if self._bar is None:
@@ -140,20 +164,24 @@ class FlyApp:
             self._bar.refresh()
             self._bar_t = n
 
-    async def _ticker(self) -> None:
-        t_start = time.monotonic()
-        # Half a control period (at most 10 ms): the watchdog then sees a telemetry loss
-        # within its timeout plus one period.
-        period = min(0.01, self.cfg.run.control_period_s / 2)
-        while not self._done.is_set():
-            await asyncio.sleep(period)
-            now = time.monotonic()
-            self._send(self.session.on_tick(now))
-            if self.session.phase in (Phase.DONE, Phase.FAILED):
-                self._done.set()
-            if now - t_start > self.wall_timeout_s:
-                self.session._fail(f"wall-clock timeout of {self.wall_timeout_s:g} s")
-                self._done.set()
+    def _start_timers(self) -> asyncio.TimerHandle:
+        """The session's clock starts now; the wall-clock limit of the whole run."""
+        loop = asyncio.get_running_loop()
+        self.session.start(time.monotonic())
+        self._rearm()
+
+        def give_up() -> None:
+            if not self.session.finished:
+                self.session.abort(f"wall-clock timeout of {self.wall_timeout_s:g} s")
+            self._done.set()
+
+        return loop.call_later(self.wall_timeout_s, give_up)
+
+    def _stop_timers(self, limit: asyncio.TimerHandle) -> None:
+        limit.cancel()
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
 
     async def run(self) -> dict[str, Any]:
         bind = self.addr if self.mode == "udpin" else ("0.0.0.0", 0)
@@ -170,12 +198,12 @@ class FlyApp:
         await self.endpoint.open(bind, self._on_datagram)
         self.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
         if self.mode == "udpout":
-            self._send([self.session._heartbeat()])  # a udpout partner waits to hear us
-        task = asyncio.create_task(self._ticker())
+            self._send([self.session.heartbeat()])  # a udpout partner waits to hear us
+        limit = self._start_timers()
         try:
             await self._done.wait()
         finally:
-            task.cancel()
+            self._stop_timers(limit)
             self.endpoint.close()
             if self.tlog is not None:
                 self.tlog.close()
@@ -192,10 +220,10 @@ class FlyApp:
         doc["link"] = {
             "rx": self.rx,
             "tx": self.tx,
-            "lost_s": s.lost_s,
-            "losses": s.losses,
+            "lost_s": s.record.lost_s,
+            "losses": s.record.losses,
             "rejected": dict(self.codec.rejects),
-            "loss_detect_s": s.loss_detect_s,
+            "loss_detect_s": s.record.loss_detect_s,
         }
         if isinstance(self.endpoint, FaultyEndpoint):
             doc["link"]["faults"] = {"profile": self.fault_profile, **self.endpoint.stats()}
@@ -213,11 +241,7 @@ class FlyApp:
         return doc
 
     def write_trace(self, path: str | Path) -> None:
-        with Path(path).open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(TRACE_COLUMNS)
-            for row in self.session.trace:
-                w.writerow([f"{v:.9g}" for v in row])
+        write_trace_csv(path, self.session.record.trace_array())
 
 
 def write_summary(doc: dict[str, Any], path: str | Path) -> None:

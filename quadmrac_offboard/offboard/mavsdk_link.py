@@ -54,7 +54,9 @@ _MODES = {
     "TAKEOFF": (4, 2),
     "READY": (4, 1),
 }
-MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED = 0, 2, 4
+MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
+MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
 
 
 class MavsdkFlyApp(FlyApp):
@@ -98,9 +100,7 @@ class MavsdkFlyApp(FlyApp):
             if self._fly_t0 is None:
                 self._fly_t0 = t_in
             self._fly_t1 = time.perf_counter()
-        if self.session.phase in (Phase.DONE, Phase.FAILED):
-            self._done.set()
-        self._tick_bar()
+        self._after_input()
 
     def _heartbeat(self) -> None:
         main, sub = _MODES.get(self.flight_mode, (0, 0))
@@ -242,7 +242,7 @@ class MavsdkFlyApp(FlyApp):
             await m.add_any_connection(f"udpin://{host}:{port}")
             system = await m.first_autopilot(self.cfg.offboard.connect_timeout_s)
             if system is None:
-                self.session._fail(
+                self.session.abort(
                     f"no autopilot heartbeat in {self.cfg.offboard.connect_timeout_s:g} s "
                     "(MAVSDK found none)"
                 )
@@ -261,11 +261,11 @@ class MavsdkFlyApp(FlyApp):
                 self.telemetry.subscribe_attitude_euler(on(self._on_euler)),
             ]
             self._heartbeat()  # the vehicle is there: the session may start
-            task = asyncio.create_task(self._ticker())
+            limit = self._start_timers()
             try:
                 await self._done.wait()
             finally:
-                task.cancel()
+                self._stop_timers(limit)
                 del subs
                 if self._bar is not None:
                     self._tick_bar()

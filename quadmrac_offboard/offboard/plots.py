@@ -2,17 +2,11 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
-
-def read_trace(path: str | Path) -> dict[str, np.ndarray]:
-    with Path(path).open() as fh:
-        rows = list(csv.reader(fh))
-    head, data = rows[0], np.array(rows[1:], dtype=float).reshape(-1, len(rows[0]))
-    return {h: data[:, i] for i, h in enumerate(head)}
+from quadmrac_offboard.results import read_trace_csv as read_trace
 
 
 def demo_plots(trace_path: str | Path, out: Path) -> list[Path]:
@@ -22,9 +16,9 @@ def demo_plots(trace_path: str | Path, out: Path) -> list[Path]:
     import matplotlib.pyplot as plt
 
     tr = read_trace(trace_path)
-    if len(tr["t"]) == 0:
+    if not tr or len(tr["t_s"]) == 0:
         return []
-    t = tr["t"]
+    t = tr["t_s"]
     files = []
     axes = ("roll", "pitch", "yaw")
     ang = ("phi", "theta", "psi")

@@ -1,13 +1,20 @@
-"""The offboard session as a state machine without I/O.
+"""The offboard session: the flight's phase machine, without I/O.
 
-Feed it decoded frames (:meth:`FlightSession.on_frame`) and wall-clock ticks
-(:meth:`FlightSession.on_tick`); it returns the messages to send. The flight runs on the
-vehicle's clock (``time_boot_ms`` of ATTITUDE), so a lockstep flight is deterministic and
-the control dt is the vehicle's, not the loop's.
+Feed it decoded frames (:meth:`FlightSession.on_frame`) and, at the wall-clock instant
+:meth:`FlightSession.next_deadline` names, a timer call (:meth:`FlightSession.on_timer`);
+each returns the messages to send to the vehicle. What goes to ground stations collects in
+``session.gcs.outbox``. The flight runs on the vehicle's clock (``time_boot_ms`` of
+ATTITUDE), so a lockstep flight is deterministic and the control dt is the vehicle's, not
+the loop's.
 
 Phases: wait for an autopilot's heartbeat -> set stream rates and stream neutral setpoints
 for ``offboard.prestream_s`` -> request OFFBOARD -> arm (the flight's t = 0 is the first
 ATTITUDE after the arm ACK) -> fly the configured commands -> land (or hand back) -> done.
+
+Its parts: :class:`~quadmrac_offboard.offboard.setpoints.SetpointEncoder` (the output as
+MAVLink), :class:`~quadmrac_offboard.offboard.gcs.GcsLink` (parameters and diagnostics for
+ground stations), :class:`~quadmrac_offboard.offboard.flight_record.FlightRecord` (score,
+trace, events).
 """
 
 from __future__ import annotations
@@ -20,37 +27,43 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadmrac_offboard.commands import CommandSource
+from quadmrac_offboard.common import px4
 from quadmrac_offboard.common.codec import Frame
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.kinematics import euler_to_quaternion
-from quadmrac_offboard.control.build import axis_bounds, build_controller
+from quadmrac_offboard.control.build import BUILT_OUTPUTS, axis_bounds, controller_for
 from quadmrac_offboard.control.controller import MracController
-from quadmrac_offboard.control.layout import AXES, D_ENORM, D_THETA, D_XM0, N_DA, U_F
-from quadmrac_offboard.experiments.kernel import MT_N, N_MT, accumulate_sample, command_at
-from quadmrac_offboard.experiments.simulate import command_matrix, metrics_from_vector
+from quadmrac_offboard.control.layout import N_MEAS, S_THETA
+from quadmrac_offboard.control.reference import N_R
+from quadmrac_offboard.control.scoring import N_MT, accumulate_sample
 from quadmrac_offboard.offboard import signals
-from quadmrac_offboard.offboard.live import PARAM_MSGS, LiveLink
+from quadmrac_offboard.offboard.commands import CommandSource
+from quadmrac_offboard.offboard.flight_record import FlightRecord
+from quadmrac_offboard.offboard.gcs import PARAM_MSGS, GcsLink
+from quadmrac_offboard.offboard.setpoints import SetpointEncoder
 
-BUILT_OUTPUTS = ("actuator", "rates", "attitude")
-# What on_frame reads (HEARTBEAT, ATTITUDE, LOCAL_POSITION_NED, COMMAND_ACK, STATUSTEXT and
-# PARAM_REQUEST_READ/LIST, PARAM_SET):
-# the link decodes only these; the rest of a PX4's streams is counted and skipped.
-WANTED_MSGIDS = frozenset({0, 20, 21, 23, 30, 32, 77, 253})  # + the parameter protocol
+M = mavlink
+# What on_frame reads; the link decodes only these, the rest of a PX4's streams is
+# counted and skipped.
+WANTED_MSGIDS = frozenset(
+    {
+        M.MAVLINK_MSG_ID_HEARTBEAT,
+        M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+        M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+        M.MAVLINK_MSG_ID_PARAM_SET,
+        M.MAVLINK_MSG_ID_ATTITUDE,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_COMMAND_ACK,
+        M.MAVLINK_MSG_ID_STATUSTEXT,
+    }
+)
 OFFBOARD_RETRIES = 3
 ARM_QUIET_S = 0.1  # no setpoint while an arm ACK is this fresh (< COM_OF_LOSS_T, 1 s)
-RATES_MASK = 128  # SET_ATTITUDE_TARGET: ignore the attitude; body rates and thrust used
-OFFBOARD_MAIN = 6
-AUTO_MAIN, LAND_SUB = 4, 6
-MAV_RESULT_ACCEPTED = 0
-CMD_ARM, CMD_SET_MODE, CMD_INTERVAL = 400, 176, 511
-TRACE_COLUMNS = (
-    ["t", "phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d"]
-    + ["r_roll", "r_pitch", "r_yaw", "r_z", "u_f", "u_tx", "u_ty", "u_tz"]
-    + ["xm_roll", "xm_pitch", "xm_yaw", "theta_hat_roll", "theta_hat_pitch", "theta_hat_yaw"]
-    + ["e_norm_roll", "e_norm_pitch", "e_norm_yaw", "frozen"]
-)
+HEARTBEAT_PERIOD_S = 1.0
+END_LIMIT_S = 15.0  # vehicle time the end phase waits for the vehicle to disarm
+# Our heartbeat: an onboard controller, not an autopilot, active.
+_HEARTBEAT = (M.MAV_TYPE_ONBOARD_CONTROLLER, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
 
 
 class Phase(enum.Enum):
@@ -63,6 +76,9 @@ class Phase(enum.Enum):
     END = "landing / handing back"
     DONE = "done"
     FAILED = "failed"
+
+
+FINISHED = (Phase.DONE, Phase.FAILED)
 
 
 @dataclass
@@ -86,33 +102,27 @@ class FlightSession:
             )
         self.duration_s = cfg.run.duration_s if duration_s is None else duration_s
         self.mav = mavlink.MAVLink(None, srcSystem=self.o.sysid, srcComponent=self.o.compid)
-        rates = self.o.output == "rates"
-        vectors = build_controller(
-            cfg.plant,
-            cfg.reference,
-            cfg.mrac,
-            cfg.altitude,
-            rate_loop_tau=self.o.rate_loop_tau_s if rates else None,
-            rate_limit=self.o.rate_limit_rad_s if rates else None,
-        )
+        vectors = controller_for(cfg)
         self.ctrl = MracController(vectors)
-        self.bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
+        bounds = axis_bounds(vectors, cfg.mrac.sigma, cfg.perturbation.zeta_max)
         m = cfg.mrac
-        self.live = LiveLink(
-            self.ctrl, self.mav, m.law, m.sigma, m.gamma, self.bounds, cfg.run.control_period_s
+        self.gcs = GcsLink(
+            self.ctrl,
+            self.mav,
+            m.law,
+            m.sigma,
+            m.gamma,
+            bounds,
+            cfg.run.control_period_s,
+            self.o.diagnostics_hz,
         )
-        # For ground stations, not the vehicle: parameter replies, STATUSTEXT about them,
-        # and the diagnostics. The link sends these to every other peer it has heard.
-        self.gcs_out: list[Any] = []
-        self.next_diag_vt = 0.0
-        self.theta_ideal = vectors.theta_ideal
-        self.cp = command_matrix(cfg)
+        self.record = FlightRecord(vectors.theta_ideal, bounds, cfg.metrics.sup_after_s)
         self.commands = CommandSource(cfg)  # [command] shapes or command.csv
-        self.r4 = np.zeros(4)
+        self.r4 = np.zeros(N_R)
+        self.encoder: SetpointEncoder | None = None  # once the vehicle is known
         self._warm_up()
         self.phase = Phase.WAIT_VEHICLE
         self.target: tuple[int, int] | None = None
-        self.events: list[dict[str, Any]] = []
         self.error: str | None = None
         self.pending: PendingCommand | None = None
         self.vt = 0.0  # latest vehicle time (s)
@@ -125,62 +135,109 @@ class FlightSession:
         self.last_hb_wall = -1e9
         self.last_att_wall: float | None = None
         self.link_lost_since: float | None = None
-        self.loss_detect_s: list[float] = []  # wall time from last ATTITUDE to detection
         self.mode_unconfirmed = False  # after a gap: adapt only once OFFBOARD is confirmed
         self.recoveries = 0
         self._resync_next = False  # the next flight step restarts the reference models
         self.recover_from: float | None = None  # vehicle time the recovery stream began
-        # Each adaptation freeze: Θ̂ when telemetry was lost and when adaptation resumed.
-        self.freezes: list[dict[str, Any]] = []
-        self.lost_s = 0.0
-        self.losses = 0
         self.vehicle_armed = False
         self.last_setpoint: Any = None
-        self.metrics = np.zeros(N_MT)  # the batch kernel's accumulators (kernel.MT_*)
-        self.trace: list[list[float]] = []
-        self.dt_rejected = 0
-        self.meas_rejected = 0
         self.other_vehicles: set[int] = set()
-        self.rest_sum = np.zeros(8)  # pre-arm measurements, averaged for the initial state
+        self.rest_sum = np.zeros(N_MEAS)  # pre-arm measurements, averaged: initial state
         self.rest_n = 0
         self.z_end: float | None = None
-        self.last_meas = np.zeros(8)  # attitude the rates output converts its command at
-        self.first_tick_wall: float | None = None
+        self.last_meas = np.zeros(N_MEAS)  # attitude the rates output converts at
+        self.started_wall: float | None = None
+        self.last_timer_wall = -math.inf
         self.offboard_denials = 0
 
     def _warm_up(self) -> None:
         """Load the compiled step now: its first call costs up to seconds, which a lockstep
         vehicle would spend waiting and a real-time one would see as a dropped stream."""
-        meas = np.zeros(8)
+        meas = np.zeros(N_MEAS)
         self.ctrl.reset(meas)
-        self.ctrl.step(meas, np.zeros(4), self.cfg.run.control_period_s)
+        self.ctrl.step(meas, np.zeros(N_R), self.cfg.run.control_period_s)
         self.ctrl.reset(meas)
         # The other compiled helpers a flight calls (numba loads each from its cache on
         # first use, hundreds of ms: in the pre-stream that would be a gap in the stream).
         att = mavlink.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         signals.measurement(att, 0.0, 0.0)
-        command_at(self.cp, 0.0, self.r4)
+        self.commands.at(0.0, self.r4)
         accumulate_sample(np.zeros(N_MT), self.ctrl.diag, np.zeros(3), 0.0, False)
+        FlightRecord(np.zeros(3), self.record.bounds, 0.0).sample(
+            0.0, meas, self.r4, self.ctrl.u, self.ctrl.diag, False
+        )
         euler_to_quaternion(0.0, 0.0, 0.0)
         signals.body_rate_command(np.zeros(4), 0.0, 0.0, (1.0, 1.0, 1.0))
 
-    # ------------------------------------------------------------------ helpers
-    def _event(self, kind: str, text: str) -> None:
-        self.events.append({"t_s": round(self.flight_time(), 4), "kind": kind, "text": text})
+    # ------------------------------------------------------------------ public face
+    def start(self, wall: float) -> None:
+        """The link is open: the connect timeout runs from now."""
+        if self.started_wall is None:
+            self.started_wall = wall
+
+    def heartbeat(self) -> Any:
+        """Our HEARTBEAT (an onboard controller)."""
+        return self.mav.heartbeat_encode(*_HEARTBEAT, 3)
+
+    def abort(self, why: str) -> None:
+        """End the session as failed, with ``why`` as its error."""
+        self.error = why
+        self._event("error", why)
+        self._set_phase(Phase.FAILED)
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in FINISHED
+
+    @property
+    def events(self) -> list[dict[str, Any]]:
+        return self.record.events
+
+    @property
+    def trace(self) -> list[np.ndarray]:
+        return self.record.trace
+
+    @property
+    def samples(self) -> int:
+        return self.record.samples
+
+    @property
+    def frozen(self) -> bool:
+        """Adaptation is off: telemetry lost, or OFFBOARD not confirmed since a gap."""
+        return self.link_lost_since is not None or self.mode_unconfirmed
 
     def flight_time(self) -> float:
         return self.vt - self.t0 if self.t0 is not None else 0.0
+
+    def next_deadline(self) -> float | None:
+        """The wall-clock instant :meth:`on_timer` must next run (None: nothing is due
+        until more frames arrive). The adapters arm their timer from this."""
+        if self.finished:
+            return None
+        due: list[float] = []
+        if self.phase == Phase.WAIT_VEHICLE and self.started_wall is not None:
+            due.append(self.started_wall + self.o.connect_timeout_s + 1e-6)
+        if self.target is not None:
+            att = -math.inf if self.last_att_wall is None else self.last_att_wall + 1.0 + 1e-6
+            due.append(max(self.last_hb_wall + HEARTBEAT_PERIOD_S, att))
+        if self.phase == Phase.FLY and self.last_att_wall is not None:
+            if self.link_lost_since is None:
+                due.append(self.last_att_wall + self.o.telemetry_timeout_s + 1e-6)
+            elif self.o.loss_policy != "stop":
+                # While telemetry is lost the loss policy's setpoints go out at the
+                # control rate, paced by the timer.
+                due.append(self.last_timer_wall + self.cfg.run.control_period_s)
+        return min(due) if due else None
+
+    # ------------------------------------------------------------------ helpers
+    def _event(self, kind: str, text: str) -> None:
+        self.record.event(self.flight_time(), kind, text)
 
     def _set_phase(self, p: Phase) -> None:
         self.phase = p
         self.phase_t = self.vt
 
-    def _heartbeat(self) -> Any:
-        # MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE
-        return self.mav.heartbeat_encode(18, 8, 0, 0, 4, 3)
-
     def _command(self, command: int, params: list[float]) -> Any:
-        assert self.target is not None
         self.pending = PendingCommand(command, params, self.vt)
         return self._command_msg(command, params)
 
@@ -188,43 +245,12 @@ class FlightSession:
         assert self.target is not None
         return self.mav.command_long_encode(self.target[0], self.target[1], command, 0, *params)
 
-    def neutral_setpoint(self) -> Any:
-        """A setpoint that asks for nothing (keeps the stream alive, moves no motor)."""
-        assert self.target is not None
-        if self.o.output == "actuator":
-            return self.mav.set_actuator_control_target_encode(
-                0, 0, self.target[0], self.target[1], [0.0] * 8
-            )
-        if self.o.output == "rates":
-            return self.mav.set_attitude_target_encode(
-                0, self.target[0], self.target[1], RATES_MASK, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0
-            )
-        return self.mav.set_attitude_target_encode(
-            0, self.target[0], self.target[1], 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0
-        )
+    def _request_offboard(self) -> Any:
+        return self._command(M.MAV_CMD_DO_SET_MODE, px4.set_mode_params((px4.OFFBOARD, 0)))
 
-    def setpoint_from(self, u: np.ndarray, t_ms: int) -> Any:
-        """The controller's output [F, τx, τy, τz] in the configured MAVLink form."""
-        assert self.target is not None
-        v = self.cfg.vehicle
-        ts, tc = self.target
-        if self.o.output == "actuator":
-            c = signals.actuator_controls(u, v.torque_max, v.thrust_max_n)
-            return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, c)
-        thrust = signals.normalised_thrust(float(u[U_F]), v.thrust_max_n)
-        if self.o.output == "rates":
-            # u holds Euler-angle rate commands; PX4 takes body rates.
-            m = self.last_meas
-            wp, wq, wr = signals.body_rate_command(
-                u, float(m[0]), float(m[2]), self.o.rate_limit_rad_s
-            )
-            return self.mav.set_attitude_target_encode(
-                t_ms, ts, tc, RATES_MASK, [1.0, 0.0, 0.0, 0.0], wp, wq, wr, thrust
-            )
-        # attitude (the only other output __init__ accepts): reference attitude + thrust
-        xm = [float(self.ctrl.diag[i * N_DA + D_XM0]) for i in range(3)]
-        q = list(euler_to_quaternion(xm[0], xm[1], xm[2]))
-        return self.mav.set_attitude_target_encode(t_ms, ts, tc, 7, q, 0.0, 0.0, 0.0, thrust)
+    def _neutral(self) -> Any:
+        assert self.encoder is not None
+        return self.encoder.neutral()
 
     # ------------------------------------------------------------------ input
     def on_frame(self, f: Frame, wall: float) -> list[Any]:
@@ -236,15 +262,8 @@ class FlightSession:
             self._on_heartbeat(f, wall, out)
             return out
         if t in PARAM_MSGS:
-            ts, tc = m.target_system, m.target_component
-            if ts in (0, self.o.sysid) and tc in (0, self.o.compid):
-                r = self.live.handle(t, m)
-                self.gcs_out.extend(r.messages)
-                if r.statustext is not None:
-                    self.gcs_out.append(self.mav.statustext_encode(4, r.statustext.encode()[:50]))
-                for name, value in self.live.changes:
-                    self._event("param", f"{name} set to {value:g}")
-                self.live.changes.clear()
+            for name, value in self.gcs.on_param_message(t, m, (self.o.sysid, self.o.compid)):
+                self._event("param", f"{name} set to {value:g}")
             return out
         if self.target is None or (f.sysid, f.compid) != self.target:
             other = self.target is not None and f.sysid != self.target[0]
@@ -272,35 +291,26 @@ class FlightSession:
 
     def _on_heartbeat(self, f: Frame, wall: float, out: list[Any]) -> None:
         m = f.msg
-        if m.autopilot == 8 or m.type in (6, 18):  # not an autopilot: GCS or companion
+        if not px4.is_autopilot(m):
             return
         if self.target is None:
             want = self.o.target_sysid
             if want and f.sysid != want:
                 return
-            self.target = (f.sysid, f.compid)
-            self._event("vehicle", f"vehicle {f.sysid}/{f.compid} found (autopilot {m.autopilot})")
-            out.append(self._heartbeat())
-            self.last_hb_wall = wall  # the wall-clock fallback waits a full second
-            period_us = self.cfg.run.control_period_s * 1e6
-            for mid in (30, 32):  # ATTITUDE, LOCAL_POSITION_NED at the control rate
-                out.append(self._command_msg(CMD_INTERVAL, [mid, period_us, 0, 0, 0, 0, 0]))
-            out.append(self.neutral_setpoint())
-            self._set_phase(Phase.PRESTREAM)
+            self._lock_on(f, wall, out)
             return
         if (f.sysid, f.compid) != self.target:
             if f.sysid not in self.other_vehicles and f.sysid != self.target[0]:
                 self.other_vehicles.add(f.sysid)
                 self._event("other_vehicle", f"second vehicle {f.sysid} on the link: ignored")
             return
-        cm = int(m.custom_mode)
-        mode = ((cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
-        armed = bool(m.base_mode & 128)
+        mode = px4.mode_of(m.custom_mode)
+        armed = px4.is_armed(m)
         if self.phase == Phase.FLY:
             if not armed:
                 self._event("disarmed", "vehicle disarmed in flight")
                 self._set_phase(Phase.END)
-            elif mode[0] != OFFBOARD_MAIN:
+            elif mode[0] != px4.OFFBOARD:
                 self._event("left_offboard", f"vehicle left OFFBOARD (mode {mode[0]}/{mode[1]})")
                 if self.o.failsafe_recovery == "resume":
                     self._set_phase(Phase.RECOVER)
@@ -315,33 +325,49 @@ class FlightSession:
             self._set_phase(Phase.END)
         self.vehicle_armed = armed
 
+    def _lock_on(self, f: Frame, wall: float, out: list[Any]) -> None:
+        """The first autopilot heard becomes the vehicle: stream rates, then setpoints."""
+        self.target = (f.sysid, f.compid)
+        self.encoder = SetpointEncoder(self.cfg, self.mav, self.target)
+        self._event("vehicle", f"vehicle {f.sysid}/{f.compid} found (autopilot {f.msg.autopilot})")
+        out.append(self.heartbeat())
+        self.last_hb_wall = wall  # the wall-clock fallback waits a full second
+        period_us = self.cfg.run.control_period_s * 1e6
+        for mid in (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+            out.append(
+                self._command_msg(M.MAV_CMD_SET_MESSAGE_INTERVAL, [mid, period_us, 0, 0, 0, 0, 0])
+            )
+        out.append(self._neutral())
+        self._set_phase(Phase.PRESTREAM)
+
     def _on_ack(self, m: Any, out: list[Any]) -> None:
         p = self.pending
         if p is None or int(m.command) != p.command:
             return
         self.pending = None
-        ok = int(m.result) == MAV_RESULT_ACCEPTED
-        if p.command == CMD_SET_MODE and self.phase == Phase.OFFBOARD:
+        result = int(m.result)
+        ok = result == M.MAV_RESULT_ACCEPTED
+        if p.command == M.MAV_CMD_DO_SET_MODE and self.phase == Phase.OFFBOARD:
             if not ok:
-                # PX4 refuses OFFBOARD while its view of the setpoint stream is too young
-                # (a hiccup on either side resets it): stream another pre-stream period and
-                # ask again, a few times, before giving up.
+                # PX4 refuses OFFBOARD while its view of the setpoint stream is stale (a
+                # hiccup on either side): stream another pre-stream period and ask again,
+                # a few times, before giving up.
                 self.offboard_denials += 1
                 if self.offboard_denials > OFFBOARD_RETRIES:
-                    self._fail(
+                    self.abort(
                         f"vehicle refused OFFBOARD {self.offboard_denials} times "
-                        f"(MAV_RESULT {int(m.result)})"
+                        f"(MAV_RESULT {result})"
                     )
                     return
-                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {int(m.result)})")
+                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {result})")
                 self._set_phase(Phase.PRESTREAM)
                 return
             self._event("offboard", "OFFBOARD accepted")
             self._set_phase(Phase.ARM)
-            out.append(self._command(CMD_ARM, [1, 0, 0, 0, 0, 0, 0]))
-        elif p.command == CMD_SET_MODE and self.phase == Phase.RECOVER:
+            out.append(self._command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1, 0, 0, 0, 0, 0, 0]))
+        elif p.command == M.MAV_CMD_DO_SET_MODE and self.phase == Phase.RECOVER:
             if not ok:
-                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {int(m.result)})")
+                self._event("offboard_denied", f"OFFBOARD denied (MAV_RESULT {result})")
                 self.recover_from = self.vt  # stream another pre-stream period, then ask
                 return
             self.recoveries += 1
@@ -350,23 +376,19 @@ class FlightSession:
             self.t_prev = None
             self._resync_next = True
             self._set_phase(Phase.FLY)
-        elif p.command == CMD_ARM and self.phase == Phase.ARM:
+        elif p.command == M.MAV_CMD_COMPONENT_ARM_DISARM and self.phase == Phase.ARM:
             if not ok:
-                self._fail(f"vehicle refused to arm (MAV_RESULT {int(m.result)})")
+                self.abort(f"vehicle refused to arm (MAV_RESULT {result})")
                 return
             self._event("armed", "armed; flight starts at the next ATTITUDE")
             self._set_phase(Phase.FLY)
 
-    def _fail(self, why: str) -> None:
-        self.error = why
-        self._event("error", why)
-        self._set_phase(Phase.FAILED)
-
     def _on_attitude(self, m: Any, wall: float, out: list[Any]) -> None:
         vt = float(m.time_boot_ms) / 1000.0
+        rec = self.record
         if self.last_att_wall is not None and self.link_lost_since is not None:
             gap = wall - self.link_lost_since
-            self.lost_s += gap
+            rec.lost_s += gap
             self._event("link_recovered", f"telemetry back after {gap:.3f} s")
             self.link_lost_since = None
             # The vehicle may have failed safe meanwhile (its mode change was lost with the
@@ -381,8 +403,8 @@ class FlightSession:
             self._event("time_reset", f"vehicle time jumped back {self.vt:.3f} -> {vt:.3f} s")
             self.t_prev = None
         self.vt = vt
-        if self.vt - self.last_hb_vt >= 1.0:
-            out.append(self._heartbeat())
+        if self.vt - self.last_hb_vt >= HEARTBEAT_PERIOD_S:
+            out.append(self.heartbeat())
             self.last_hb_vt = self.vt
             self.last_hb_wall = wall
         self._retry(out)
@@ -393,12 +415,12 @@ class FlightSession:
                 self.rest_sum += rest
                 self.rest_n += 1
         if ph == Phase.PRESTREAM:
-            out.append(self.neutral_setpoint())
+            out.append(self._neutral())
             if self.vt - self.phase_t >= self.o.prestream_s:
                 self._set_phase(Phase.OFFBOARD)
-                out.append(self._command(CMD_SET_MODE, [1, OFFBOARD_MAIN, 0, 0, 0, 0, 0]))
+                out.append(self._request_offboard())
         elif ph == Phase.OFFBOARD:
-            out.append(self.neutral_setpoint())
+            out.append(self._neutral())
         elif ph == Phase.ARM:
             # Silent while the ACK is on its way (the flight's first setpoint answers its
             # first sample: a lockstep vehicle would otherwise fly a period on a neutral
@@ -406,20 +428,21 @@ class FlightSession:
             # failsafe (COM_OF_LOSS_T): past ARM_QUIET_S, neutral setpoints until the
             # ACK or the command's retry.
             if self.pending is not None and self.vt - self.pending.sent_at > ARM_QUIET_S:
-                out.append(self.neutral_setpoint())
+                out.append(self._neutral())
         elif ph == Phase.FLY:
             self._fly(m, out)
         elif ph == Phase.RECOVER:
             self._recover(out)
         elif ph == Phase.END:
-            out.append(self.neutral_setpoint())  # keeps a lockstep vehicle's clock going
-            if not self.vehicle_armed or self.vt - self.phase_t > 15.0:
+            out.append(self._neutral())  # keeps a lockstep vehicle's clock going
+            if not self.vehicle_armed or self.vt - self.phase_t > END_LIMIT_S:
                 self._set_phase(Phase.DONE)
 
     def _recover(self, out: list[Any]) -> None:
         """Stream level-hover setpoints (valid the instant OFFBOARD engages) for a
         pre-stream period, then ask for OFFBOARD; the flight's clock keeps running."""
-        out.append(self.level_hover_setpoint())
+        assert self.encoder is not None
+        out.append(self.encoder.level_hover(int(self.vt * 1000)))
         if self.flight_time() >= self.duration_s:
             self._end_flight(out)
             return
@@ -428,19 +451,7 @@ class FlightSession:
         if self.recover_from is None:
             self.recover_from = self.vt
         if self.pending is None and self.vt - self.recover_from >= self.o.prestream_s:
-            out.append(self._command(CMD_SET_MODE, [1, OFFBOARD_MAIN, 0, 0, 0, 0, 0]))
-
-    def level_hover_setpoint(self) -> Any:
-        """Weight-balancing thrust and a level attitude (or zero torques)."""
-        assert self.target is not None
-        f = self.cfg.plant.mass_kg * self.cfg.plant.g_mps2
-        if self.o.output == "actuator":
-            return self.setpoint_from(np.array([f, 0.0, 0.0, 0.0]), int(self.vt * 1000))
-        thrust = signals.normalised_thrust(f, self.cfg.vehicle.thrust_max_n)
-        ts, tc = self.target
-        return self.mav.set_attitude_target_encode(
-            int(self.vt * 1000), ts, tc, 7, [1.0, 0, 0, 0], 0, 0, 0, thrust
-        )
+            out.append(self._request_offboard())
 
     def _retry(self, out: list[Any]) -> None:
         p = self.pending
@@ -448,7 +459,7 @@ class FlightSession:
             return
         if p.tries >= self.o.command_retries:
             self.pending = None
-            self._fail(f"no COMMAND_ACK for command {p.command} after {p.tries} tries")
+            self.abort(f"no COMMAND_ACK for command {p.command} after {p.tries} tries")
             return
         p.tries += 1
         p.sent_at = self.vt
@@ -457,7 +468,7 @@ class FlightSession:
     def _meas(self, m: Any) -> np.ndarray | None:
         meas = signals.measurement(m, self.z_up, self.vz_up)
         if not np.all(np.isfinite(meas)):
-            self.meas_rejected += 1
+            self.record.meas_rejected += 1
             return None
         return meas
 
@@ -465,12 +476,7 @@ class FlightSession:
         """Where the reference models start: the vehicle at rest before arming, its noisy
         attitude averaged over the pre-arm stream (rates taken as 0), not one noisy sample
         (a 0.08 rad noise sample would otherwise become a reference-model transient)."""
-        if self.rest_n == 0:
-            return first
-        rest = self.rest_sum / self.rest_n
-        rest[1::2] = 0.0  # at rest: no angular rates, no climb
-        rest[6] = first[6]
-        return rest
+        return signals.rest_state(self.rest_sum, self.rest_n, first)
 
     def _fly(self, m: Any, out: list[Any]) -> None:
         meas = self._meas(m)
@@ -486,7 +492,7 @@ class FlightSession:
             return
         dt = self.cfg.run.control_period_s if self.t_prev is None else self.vt - self.t_prev
         if dt < self.o.dt_min_s and self.t_prev is not None:
-            self.dt_rejected += 1  # duplicate or reordered sample: keep the last setpoint
+            self.record.dt_rejected += 1  # duplicate or reordered sample: keep the last one
             if self.last_setpoint is not None:
                 out.append(self.last_setpoint)
             return
@@ -499,65 +505,54 @@ class FlightSession:
         if self._resync_next:
             self._resync_next = False
             self.ctrl.resync(meas)
-        if not self.mode_unconfirmed and self.freezes and "theta_at_resume" not in self.freezes[-1]:
-            self.freezes[-1]["theta_at_resume"] = self.ctrl.theta_hat.tolist()
-            self.freezes[-1]["resumed_t_s"] = t
+        fz = self.record.freezes
+        if not self.mode_unconfirmed and fz and "theta_at_resume" not in fz[-1]:
+            fz[-1]["theta_at_resume"] = self.ctrl.theta_hat.tolist()
+            fz[-1]["resumed_t_s"] = t
         self.commands.at(t, self.r4)
         u = self.ctrl.step(meas, self.r4, dt, freeze=self.mode_unconfirmed)
-        self.live.h_s = dt
+        self.gcs.h_s = dt
         self.last_meas = meas
-        if self.o.diagnostics_hz > 0 and self.vt >= self.next_diag_vt - 1e-9:
-            self.gcs_out.extend(self.live.diagnostics(round(self.vt * 1000)))
-            self.next_diag_vt = self.vt + 1.0 / self.o.diagnostics_hz
-        sp = self.setpoint_from(u, round(self.vt * 1000))
+        self.gcs.diagnostics_due(self.vt)
+        assert self.encoder is not None
+        sp = self.encoder.from_u(u, round(self.vt * 1000), meas, self.ctrl.diag)
         self.last_setpoint = sp
         out.append(sp)
-        self._account(t, meas, u)
-
-    def _account(self, t: float, meas: np.ndarray, u: np.ndarray) -> None:
-        d = self.ctrl.diag
-        past_sup = t >= self.cfg.metrics.sup_after_s - 1e-9
-        accumulate_sample(self.metrics, d, self.theta_ideal, self.r4[3] - meas[6], past_sup)
-        en = [float(d[i * N_DA + D_ENORM]) for i in range(3)]
-        th = [float(d[i * N_DA + D_THETA]) for i in range(3)]
-        row = [t, *meas.tolist(), *self.r4.tolist(), *u.tolist()]
-        row += [float(d[i * N_DA + D_XM0]) for i in range(3)] + th + en
-        row.append(1.0 if self.frozen else 0.0)
-        self.trace.append(row)
+        self.record.sample(t, meas, self.r4, u, self.ctrl.diag, self.frozen)
 
     def _end_flight(self, out: list[Any]) -> None:
         self.z_end = self.z_up
         self._event("flight_end", f"flight of {self.duration_s:g} s complete")
         self._set_phase(Phase.END)
-        if self.o.land_at_end:
-            out.append(self._command_msg(CMD_SET_MODE, [1, AUTO_MAIN, LAND_SUB, 0, 0, 0, 0]))
-        else:
-            out.append(self._command_msg(CMD_SET_MODE, [1, 3, 0, 0, 0, 0, 0]))  # POSCTL
-        out.append(self.neutral_setpoint())
+        end = px4.LAND if self.o.land_at_end else (px4.POSCTL, 0)
+        out.append(self._command_msg(M.MAV_CMD_DO_SET_MODE, px4.set_mode_params(end)))
+        out.append(self._neutral())
 
     # ------------------------------------------------------------------ wall clock
-    def on_tick(self, wall: float) -> list[Any]:
-        """Heartbeat without telemetry, the telemetry watchdog, and giving up on a vehicle
-        that never appears."""
+    def on_timer(self, wall: float) -> list[Any]:
+        """Heartbeat without telemetry, the telemetry watchdog, the loss policy's
+        setpoints, and giving up on a vehicle that never appears."""
         out: list[Any] = []
-        if self.first_tick_wall is None:
-            self.first_tick_wall = wall
+        self.start(wall)
+        self.last_timer_wall = wall
+        assert self.started_wall is not None
         if (
             self.phase == Phase.WAIT_VEHICLE
-            and wall - self.first_tick_wall > self.o.connect_timeout_s
+            and wall - self.started_wall > self.o.connect_timeout_s
         ):
-            self._fail(
+            self.abort(
                 f"no autopilot heartbeat in {self.o.connect_timeout_s:g} s "
                 "(is the vehicle sending to this address? offboard.connect_timeout_s)"
             )
             return out
         if (
             self.target is not None
-            and wall - self.last_hb_wall >= 1.0
+            and wall - self.last_hb_wall >= HEARTBEAT_PERIOD_S
             and (self.last_att_wall is None or wall - self.last_att_wall > 1.0)
         ):
-            out.append(self._heartbeat())
+            out.append(self.heartbeat())
             self.last_hb_wall = wall
+        rec = self.record
         if (
             self.phase == Phase.FLY
             and self.last_att_wall is not None
@@ -565,9 +560,9 @@ class FlightSession:
             and wall - self.last_att_wall > self.o.telemetry_timeout_s
         ):
             self.link_lost_since = self.last_att_wall
-            self.losses += 1
-            self.loss_detect_s.append(wall - self.last_att_wall)
-            self.freezes.append({"theta_at_loss": self.ctrl.theta_hat.tolist()})
+            rec.losses += 1
+            rec.loss_detect_s.append(wall - self.last_att_wall)
+            rec.freezes.append({"theta_at_loss": self.ctrl.theta_hat.tolist()})
             self._event(
                 "link_lost",
                 f"no ATTITUDE for {wall - self.last_att_wall:.3f} s "
@@ -577,52 +572,34 @@ class FlightSession:
             pol = self.o.loss_policy
             if pol == "hold_last" and self.last_setpoint is not None:
                 out.append(self.last_setpoint)
-            elif pol == "level_hover" and self.target is not None:
-                out.append(self.level_hover_setpoint())
+            elif pol == "level_hover" and self.encoder is not None:
+                out.append(self.encoder.level_hover(int(self.vt * 1000)))
         return out
-
-    @property
-    def frozen(self) -> bool:
-        """Adaptation is off: telemetry lost, or OFFBOARD not confirmed since a gap."""
-        return self.link_lost_since is not None or self.mode_unconfirmed
-
-    @property
-    def samples(self) -> int:
-        return int(self.metrics[MT_N])
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
-        norms = metrics_from_vector(self.metrics, self.theta_ideal, self.cfg.run.control_period_s)
-        axes = {}
-        for i, ax in enumerate(AXES):
-            b = self.bounds[ax]
-            a = norms.axes[ax]
-            axes[ax] = {
-                "e_rms": a.e_rms,
-                "e_norm_discrete": a.e_norm_discrete,
-                "e_sup": a.e_sup,
-                "theta_err_norm_discrete": a.theta_err_norm_discrete,
-                "theta_hat_final": float(self.ctrl.state[6 + i]),
-                "theta_ideal": float(self.theta_ideal[i]),
-                "c1": b.c1,
-                "c2": b.c2,
-            }
+        rec = self.record
+        period = self.cfg.run.control_period_s
+        theta = self.ctrl.state[S_THETA : S_THETA + 3]
         return {
-            "duration_s": self.samples * self.cfg.run.control_period_s,
-            "control_rate_hz": 1.0 / self.cfg.run.control_period_s,
+            "duration_s": rec.samples * period,
+            "control_rate_hz": 1.0 / period,
             "output": self.o.output,
-            "axes": axes,
+            "axes": rec.axes_summary(theta, period),
             "altitude": {
-                "e_rms": norms.altitude_e_rms,
+                "e_rms": rec.altitude_e_rms(period),
                 "final_m": self.z_up if self.z_end is None else self.z_end,
             },
-            "samples": self.samples,
+            "samples": rec.samples,
             "phase": self.phase.name,
             "error": self.error,
-            "events": self.events,
+            "events": rec.events,
             "recoveries": self.recoveries,
-            "loss_detect_s": self.loss_detect_s,
-            "freezes": self.freezes,
-            "dt_rejected": self.dt_rejected,
-            "measurements_rejected": self.meas_rejected,
+            "loss_detect_s": rec.loss_detect_s,
+            "freezes": rec.freezes,
+            "dt_rejected": rec.dt_rejected,
+            "measurements_rejected": rec.meas_rejected,
         }
+
+
+__all__ = ["FINISHED", "WANTED_MSGIDS", "FlightSession", "Phase"]

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.common.kinematics import body_to_euler_rates, euler_to_body_rates
-from quadmrac_offboard.control.layout import N_MEAS, U_F, U_TX, U_TY, U_TZ
+from quadmrac_offboard.control.layout import M_Z, N_MEAS, U_F, U_TX, U_TY, U_TZ
 
 
 def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
@@ -28,6 +28,20 @@ def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
     m = np.empty(N_MEAS)
     m[:] = (phi, dphi, theta, dth, psi, dpsi, z_up, vz_up)
     return m
+
+
+def rest_state(rest_sum: np.ndarray, rest_n: int, first: np.ndarray) -> np.ndarray:
+    """Where the reference models start: the vehicle at rest before arming, its noisy
+    attitude averaged over the ``rest_n`` pre-arm samples summed in ``rest_sum`` (rates
+    taken as 0, altitude the ``first`` sample's), not one noisy sample (a 0.08 rad noise
+    sample would otherwise become a reference-model transient). The flight and replay of
+    its log start the same way."""
+    if rest_n == 0:
+        return first
+    rest = rest_sum / rest_n
+    rest[1::2] = 0.0  # at rest: no angular rates, no climb
+    rest[M_Z] = first[M_Z]
+    return rest
 
 
 def actuator_controls(

@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import socket
 import subprocess
 import sys
 import time
@@ -16,15 +15,10 @@ from typing import Any
 
 from quadmrac_offboard.common.config import bundled_config_path, load_config
 from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.common.udp import free_udp_port
 from quadmrac_offboard.control.layout import AXES
 
 METRICS = ("e_rms", "e_sup", "e_norm_discrete")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _cli(*args: str) -> list[str]:

@@ -17,8 +17,7 @@ import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import ConfigError
-from quadmrac_offboard.experiments.kernel import command_at
-from quadmrac_offboard.experiments.simulate import command_matrix
+from quadmrac_offboard.control.reference import command_at, command_matrix
 
 CSV_COLUMNS = ("t_s", "roll", "pitch", "yaw", "altitude")
 
@@ -68,7 +67,7 @@ class CommandSource:
         self.hold = cfg.command.csv_interp == "hold"
         if cfg.command.csv:
             self.table = read_command_csv(cfg.command.csv)
-        self.cp = command_matrix(cfg)
+        self.cp = command_matrix(cfg.command)
 
     @property
     def description(self) -> str:

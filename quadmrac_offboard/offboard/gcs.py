@@ -1,4 +1,5 @@
-"""The controller as a MAVLink component a ground station can watch and tune in flight.
+"""The controller as a MAVLink component a ground station can watch and tune in flight:
+the side channel of a flight, apart from the vehicle link.
 
 Parameters (the controller's own component, ``offboard.compid``, 191 by default):
 
@@ -49,7 +50,7 @@ GAMMA_NAMES = ("MRAC_GAMMA_R", "MRAC_GAMMA_P", "MRAC_GAMMA_Y")
 DEBUG_ARRAY_ID = 1
 
 
-class LiveLink:
+class GcsLink:
     """Parameter server and diagnostics for one controller; no I/O."""
 
     def __init__(
@@ -61,8 +62,14 @@ class LiveLink:
         gamma: tuple[float, ...],
         bounds: dict[str, Bounds],
         period_s: float,
+        rate_hz: float = 0.0,
     ) -> None:
         self.ctrl = ctrl
+        self.rate_hz = rate_hz  # diagnostics rate (vehicle time)
+        self.next_diag_vt = 0.0
+        # For ground stations, not the vehicle: parameter replies, STATUSTEXT about them,
+        # and the diagnostics. The link sends these to the ground stations it has heard.
+        self.outbox: list[Any] = []
         self.period_s = period_s
         self.h_s = period_s  # the step actually taken (the telemetry interval); session sets it
         self.mav = mav
@@ -103,6 +110,24 @@ class LiveLink:
         if kind == "PARAM_REQUEST_READ":
             return self.server.request_read(m)
         return self.server.set(m)
+
+    def on_param_message(self, kind: str, m: Any, ids: tuple[int, int]) -> list[tuple[str, float]]:
+        """A parameter-protocol message: answered into :attr:`outbox` when addressed to
+        ``ids`` (our sysid, compid) or broadcast; returns the changes it made."""
+        if m.target_system not in (0, ids[0]) or m.target_component not in (0, ids[1]):
+            return []
+        r = self.handle(kind, m)
+        self.outbox.extend(r.messages)
+        if r.statustext is not None:
+            self.outbox.append(self.mav.statustext_encode(4, r.statustext.encode()[:50]))
+        changes, self.changes = self.changes, []
+        return changes
+
+    def diagnostics_due(self, vt: float) -> None:
+        """Queue the diagnostics when vehicle time ``vt`` has reached their next instant."""
+        if self.rate_hz > 0 and vt >= self.next_diag_vt - 1e-9:
+            self.outbox.extend(self.diagnostics(round(vt * 1000)))
+            self.next_diag_vt = vt + 1.0 / self.rate_hz
 
     def diagnostics(self, t_ms: int) -> list[Any]:
         d = self.ctrl.diag

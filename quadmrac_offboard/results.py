@@ -1,0 +1,50 @@
+"""Results with named columns: traces (control/trace.py's one schema) as CSV files, and as
+tables for a notebook (a pandas DataFrame where pandas is installed, a NumPy structured
+array otherwise)."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadmrac_offboard.control.trace import TRACE_COLUMNS
+
+
+def write_trace_csv(
+    path: str | Path, rows: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS
+) -> None:
+    """Rows (one per sample) under a header of column names; 9 significant digits."""
+    with Path(path).open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(columns)
+        for row in rows:
+            w.writerow([f"{v:.9g}" for v in row])
+
+
+def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """A trace CSV back as {column: values}."""
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        return {}
+    head = rows[0]
+    data = np.array(rows[1:], dtype=float).reshape(-1, len(head))
+    return {h: data[:, i] for i, h in enumerate(head)}
+
+
+def table(rows: np.ndarray, columns: Sequence[str] = TRACE_COLUMNS) -> Any:
+    """Rows as a table with named columns: a pandas DataFrame if pandas is importable,
+    else a NumPy structured array (``t["theta_hat_roll"]`` works on both)."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, len(columns))
+    try:
+        import pandas as pd
+    except ImportError:
+        out = np.empty(len(rows), dtype=[(c, "f8") for c in columns])
+        for i, c in enumerate(columns):
+            out[c] = rows[:, i]
+        return out
+    return pd.DataFrame(rows, columns=list(columns))

@@ -1,0 +1,44 @@
+"""The hot kernels' compile options: numba's private ``_nrt`` is used only where it
+exists, and a kernel compiled without it (the fallback) computes the same bits."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from quadmrac_offboard.common import jit
+from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.control.build import controller_for
+from quadmrac_offboard.control.layout import N_CMD, N_DIAG, N_MEAS, N_STATE, N_U
+from quadmrac_offboard.control.step import control_step_into, reset_state
+
+
+def test_options_follow_what_numba_offers() -> None:
+    assert jit.compile_options(True) == {"cache": True, "_nrt": False}
+    assert jit.compile_options(False) == {"cache": True}
+    assert jit.OPTIONS == jit.compile_options(jit.has_nrt_option())
+    # the numba this project pins has it (pyproject bounds the version)
+    assert jit.has_nrt_option()
+
+
+def test_fallback_compilation_gives_the_same_step() -> None:
+    """control_step_into compiled with reference counting (what a numba without ``_nrt``
+    gets) against the hot kernel, over 500 noisy steps."""
+    fallback = njit(**jit.compile_options(False))(control_step_into.py_func)
+    c = controller_for(load_config(bundled_config_path("demo.toml")))
+    rng = np.random.default_rng(5)
+    states = [np.zeros(N_STATE), np.zeros(N_STATE)]
+    us = [np.zeros(N_U), np.zeros(N_U)]
+    diags = [np.zeros(N_DIAG), np.zeros(N_DIAG)]
+    meas = np.zeros(N_MEAS)
+    for s in states:
+        reset_state(s, meas, c.theta0)
+    cmd = np.zeros(N_CMD)
+    cmd[:3] = 0.1
+    cmd[3] = 1.0
+    for _ in range(500):
+        meas = rng.normal(0.0, 0.1, N_MEAS)
+        control_step_into(c.axp, c.alt, states[0], meas, cmd, 0.004, us[0], diags[0])
+        fallback(c.axp, c.alt, states[1], meas, cmd, 0.004, us[1], diags[1])
+        assert np.array_equal(us[0], us[1])
+    assert np.array_equal(states[0], states[1]) and np.array_equal(diags[0], diags[1])
