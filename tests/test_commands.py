@@ -78,7 +78,7 @@ def test_demo_flies_a_csv_of_commands(tmp_path: Path) -> None:
     tr = list(csv.reader((out / "trace.csv").open()))
     head, data = tr[0], np.array(tr[1:], dtype=float)
     col = {h: i for i, h in enumerate(head)}
-    t = data[:, col["t"]]
+    t = data[:, col["t_s"]]
     r_roll, r_pitch = data[:, col["r_roll"]], data[:, col["r_pitch"]]
     assert np.all(r_roll[t < 0.99] == 0.0) and np.all(r_roll[t > 1.01] == 0.1)
     assert np.all(r_pitch[t > 2.01] == -0.05)
