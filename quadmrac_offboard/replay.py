@@ -52,26 +52,23 @@ from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, N_MEAS, S_THETA, U_TX
 from quadmrac_offboard.control.reference import N_R
 from quadmrac_offboard.control.trace import (
-    N_TRACE,
     TR_REC_ACT,
     TR_REC_SP,
     TR_SUBSTEPS,
     TR_U,
     TRACE_COLUMNS,
-    trace_row,
 )
-from quadmrac_offboard.logs.tlog_reader import Record, TlogReport, read_tlog
+from quadmrac_offboard.logs.tlog_reader import Records, TlogReport, read_tlog
 from quadmrac_offboard.offboard import signals
 from quadmrac_offboard.offboard.commands import CommandSource
 from quadmrac_offboard.offboard.flight_record import FlightRecord
-from quadmrac_offboard.offboard.plots import _save, theta_hat_figure
-from quadmrac_offboard.results import write_trace_csv
+from quadmrac_offboard.offboard.plots import OUTPUT_LABELS, _save, theta_hat_figure
+from quadmrac_offboard.results import table, write_trace_csv
 
 M = mavlink
 GAP_S = 1.0  # a longer hole in the attitude stream resynchronises the reference models
 LOW_RATE_HZ = 30.0  # below this the summary warns that Θ̂ is indicative only
 COLUMNS = TRACE_COLUMNS
-_NO_TRUTH = np.full(N_MEAS, np.nan)
 _ID = {
     "hb": M.MAVLINK_MSG_ID_HEARTBEAT,
     "att": M.MAVLINK_MSG_ID_ATTITUDE,
@@ -87,12 +84,12 @@ _WANTED = frozenset(_ID.values())
 
 
 def choose_vehicle(
-    codec: MavCodec, buf: bytes, recs: list[Record], sysid: int | None
+    codec: MavCodec, buf: bytes, recs: Records, sysid: int | None
 ) -> tuple[int, int] | None:
     """(sysid, compid) of the vehicle to replay: ``sysid``'s attitude source, else the
     first autopilot heartbeat's system (as the flight recognises one), else whoever sent
     the first ATTITUDE."""
-    att_sources = [(r.sysid, r.compid) for r in recs if r.msgid == _ID["att"]]
+    att_sources = list(dict.fromkeys((r.sysid, r.compid) for r in recs.of({_ID["att"]})))
     if not att_sources:
         return None
     if sysid is not None:
@@ -100,9 +97,9 @@ def choose_vehicle(
             if s[0] == sysid:
                 return s
         return None
-    for r in recs:
-        if r.msgid == _ID["hb"] and (r.sysid, r.compid) in att_sources:
-            f = codec.decode_frame(buf[r.start : r.end])
+    for r in recs.of({_ID["hb"]}):
+        if (r.sysid, r.compid) in att_sources:
+            f = codec.decode_frame(buf[r.start : r.end], crc_checked=True)
             if f is not None and px4.is_autopilot(f.msg):
                 return (r.sysid, r.compid)
     return att_sources[0]
@@ -112,6 +109,10 @@ def choose_vehicle(
 class ReplayResult:
     rows: np.ndarray  # (N, N_TRACE): control/trace.py's columns
     summary: dict[str, Any]
+
+    def table(self) -> Any:
+        """The rows with named columns (a pandas DataFrame, or a structured array)."""
+        return table(self.rows)
 
 
 def _nan4() -> list[float]:
@@ -157,7 +158,7 @@ def _record_message(rec: _Recorded, msg: Any, mid: int, vs: int) -> None:
 def replay_records(
     cfg: ExperimentConfig,
     buf: bytes,
-    recs: list[Record],
+    recs: Records,
     report: TlogReport,
     sysid: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -179,9 +180,7 @@ def replay_records(
     period = cfg.run.control_period_s
     held = _Recorded()
     ref_src = "level (no ATTITUDE_TARGET in the log)"
-    has_target = reference == "auto" and any(
-        r.msgid == _ID["att_target"] and r.sysid == vs for r in recs
-    )
+    has_target = reference == "auto" and any(r.sysid == vs for r in recs.of({_ID["att_target"]}))
     if has_target:
         ref_src = "ATTITUDE_TARGET of the vehicle"
     cp = CommandSource(cfg) if reference == "config" else None
@@ -189,30 +188,27 @@ def replay_records(
         ref_src = f"the configured commands from arming: {cp.description}"
     t_arm_ms: int | None = None
     rest_sum, rest_n = np.zeros(N_MEAS), 0
-    rows: list[np.ndarray] = []
     t_prev_ms: int | None = None
     t0_ms: int | None = None
     r4 = np.zeros(N_R)
     resets = gaps = 0
     dts: list[float] = []
     yaw0 = z0 = 0.0
-    n_att = sum(1 for r in recs if r.msgid == _ID["att"] and r.sysid == vs)
+    n_att = sum(1 for r in recs.of({_ID["att"]}) if r.sysid == vs)
     done = 0
-    for rec in recs:
+    for rec in recs.of(_WANTED):
         mid = rec.msgid
-        if mid not in _WANTED:
-            continue
         ours = (rec.sysid, rec.compid) == vehicle
         if mid == _ID["hb"]:
             if ours:
-                f = codec.decode_frame(buf[rec.start : rec.end])
+                f = codec.decode_frame(buf[rec.start : rec.end], crc_checked=True)
                 if f is not None:
                     held.armed = px4.is_armed(f.msg)
             continue
         sent_to = mid in (_ID["set_act"], _ID["set_att"])
         if not (sent_to or ours or (mid == _ID["att_target"] and rec.sysid == vs)):
             continue
-        f = codec.decode_frame(buf[rec.start : rec.end])
+        f = codec.decode_frame(buf[rec.start : rec.end], crc_checked=True)
         if f is None:
             continue
         if mid != _ID["att"]:
@@ -271,20 +267,16 @@ def replay_records(
         for _ in range(sub):
             u = ctrl.step(meas, r4, dt / sub)
         t = (t_ms - t0_ms) / 1000.0
-        score.sample(t, meas, r4, u, ctrl.diag, False)
-        row = np.full(N_TRACE, np.nan)
-        trace_row(row, t, meas, _NO_TRUTH, r4, u, ctrl.diag, 0.0)
+        row = score.sample(t, t_ms / 1000.0, meas, r4, u, ctrl.diag, False)
         row[TR_SUBSTEPS] = sub
         row[TR_REC_SP : TR_REC_SP + 4] = held.target
         row[TR_REC_ACT : TR_REC_ACT + 4] = held.actuator
-        rows.append(row)
         if progress is not None and done % 2000 == 0:
             progress(done, n_att)
     if progress is not None:
         progress(n_att, n_att)
-    score.trace.clear()  # the rows above carry the recorded columns too
     rate = 1.0 / float(np.median(dts)) if dts else 0.0
-    arr = np.array(rows) if rows else np.zeros((0, N_TRACE))
+    arr = score.trace_array()
     axes = score.axes_summary(ctrl.state[S_THETA : S_THETA + 3], period)
     for i, ax in enumerate(AXES):
         u_col = arr[:, TR_U + U_TX + i] if len(arr) else np.zeros(1)
@@ -300,7 +292,7 @@ def replay_records(
     summary = {
         "file": report.path,
         "vehicle": {"sysid": vs, "compid": vc},
-        "samples": len(rows),
+        "samples": len(arr),
         "duration_s": float(arr[-1, 0]) if len(arr) else 0.0,
         "attitude_rate_hz": rate,
         "reference": ref_src,
@@ -314,7 +306,9 @@ def replay_records(
     return ReplayResult(arr, summary)
 
 
-def replay_plots(rows: np.ndarray, out: Path) -> list[Path]:
+def replay_plots(
+    rows: np.ndarray, out: Path, fmt: str = "png", dpi: float = 150, output: str = "actuator"
+) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -328,18 +322,19 @@ def replay_plots(rows: np.ndarray, out: Path) -> list[Path]:
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for i, (name, ang) in enumerate((("roll", "phi"), ("pitch", "theta"), ("yaw", "psi"))):
         ax[i].plot(t, c[ang], lw=0.6, color="0.5", label="recorded attitude")
-        ax[i].plot(t, c[f"xm_{name}"], lw=1.0, label="MRAC reference model")
-        ax[i].plot(t, c[f"r_{name}"], lw=1.0, ls="--", color="k", label="reference r")
+        ax[i].plot(t, c[f"xm_{name}"], lw=1.0, label=r"MRAC reference model $x_m$")
+        ax[i].plot(t, c[f"r_{name}"], lw=1.0, ls="--", color="k", label="reference $r$")
         if np.isfinite(c[f"rec_sp_{name}"]).any():
             ax[i].plot(t, c[f"rec_sp_{name}"], lw=0.8, ls=":", label="recorded target")
-        ax[i].set_ylabel(f"{name} (rad)")
+        ax[i].set_ylabel(f"$\\{ang}$ (rad)")
+        ax[i].grid(alpha=0.3)
     ax[2].set_xlabel("time since the first attitude sample (s)")
     ax[0].legend(loc="upper center", bbox_to_anchor=(0.5, 1.3), ncol=4, fontsize=8)
     fig.suptitle("Replay: recorded attitude and the MRAC's reference")
-    files.append(_save(fig, out / "replay_attitude.png"))
+    files.append(_save(fig, out / f"replay_attitude.{fmt}", dpi))
 
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
-    for i, name in enumerate(("roll", "pitch", "yaw")):
+    for i in range(3):
         ax[i].plot(t, c[("u_tx", "u_ty", "u_tz")[i]], lw=0.8, label="MRAC command")
         rec = c[f"rec_act_{i}"]
         if np.isfinite(rec).any():
@@ -347,11 +342,12 @@ def replay_plots(rows: np.ndarray, out: Path) -> list[Path]:
             ax2.plot(t, rec, lw=0.6, color="C1", label="recorded actuator (normalised)")
             ax2.set_ylabel("recorded [-1, 1]")
             ax2.legend(loc="lower right", fontsize=8)
-        ax[i].set_ylabel(f"u {name}")
+        ax[i].set_ylabel(OUTPUT_LABELS[output][1 + i])
         ax[i].legend(loc="upper right", fontsize=8)
+        ax[i].grid(alpha=0.3)
     ax[2].set_xlabel("time since the first attitude sample (s)")
     fig.suptitle("Replay: what the MRAC would have commanded")
-    files.append(_save(fig, out / "replay_commands.png"))
+    files.append(_save(fig, out / f"replay_commands.{fmt}", dpi))
 
     files.append(
         theta_hat_figure(
@@ -359,7 +355,8 @@ def replay_plots(rows: np.ndarray, out: Path) -> list[Path]:
             c,
             "time since the first attitude sample (s)",
             "Replay: adaptive parameter estimates",
-            out / "replay_theta_hat.png",
+            out / f"replay_theta_hat.{fmt}",
+            dpi=dpi,
         )
     )
     return files
@@ -370,12 +367,14 @@ def run_replay(
     path: str,
     out: Path,
     sysid: int | None,
-    quiet: bool,
+    progress_bar: bool,
     reference: str = "auto",
+    fmt: str = "png",
+    dpi: float = 150,
 ) -> int:
     buf, recs, report = read_tlog(path)
     bar: Any = None
-    if not quiet:
+    if progress_bar:
         from tqdm import tqdm
 
         bar = tqdm(total=0, unit="sample", desc="replay", file=sys.stderr)
@@ -394,7 +393,7 @@ def run_replay(
     out.mkdir(parents=True, exist_ok=True)
     write_trace_csv(out / "replay.csv", res.rows)
     (out / "replay_summary.json").write_text(json.dumps(res.summary, indent=2) + "\n")
-    figs = replay_plots(res.rows, out)
+    figs = replay_plots(res.rows, out, fmt, dpi, cfg.offboard.output)
     s = res.summary
     print(
         f"replayed {s['samples']} attitude samples of system {s['vehicle']['sysid']} "

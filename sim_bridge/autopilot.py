@@ -160,6 +160,9 @@ class Autopilot:
         self.mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
         self.steps = 0  # physics steps since boot: the clock
         self.outbox: list[Any] = []
+        # With a list here, each ATTITUDE of a flight adds (time_boot_ms, true state): what
+        # the sensors reported beside what the plant did (``sim --truth``).
+        self.truth_log: list[tuple[float, ...]] | None = None
         self.rejects: Counter[str] = Counter()
         self.handled: Counter[str] = Counter()
         self.events: list[FlightEvent] = []
@@ -410,6 +413,8 @@ class Autopilot:
         if self.faults is not None:
             meas = self.faults.measurement(self.steps, self.flight_t(), meas)
         if mid == tm.ATTITUDE:
+            if self.truth_log is not None and self.armed:
+                self.truth_log.append((self.t_ms(), *self.plant.truth()))
             return tm.attitude(self.mav, self.t_ms(), meas)
         if mid == tm.ATTITUDE_QUATERNION:
             return tm.attitude_quaternion(self.mav, self.t_ms(), meas)

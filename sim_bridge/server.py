@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import csv
 import gc
 import time
 from collections import Counter
@@ -33,6 +34,8 @@ from sim_bridge.vehicle_faults import VehicleFaults
 SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
 PEER_EXPIRY_S = 10.0
 LOCKSTEP_BUSY_POLL_S = 0.002  # lockstep: poll this long for the next setpoint (udp.py)
+# sim --truth: the true state at each ATTITUDE instant of a flight (SI units, z up)
+TRUTH_COLUMNS = ("time_boot_ms", "phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d")
 DATAGRAM_MAX = 1400  # bytes of frames per datagram: under the Ethernet MTU, as PX4 keeps it
 
 
@@ -102,6 +105,7 @@ class SimServer:
         clock: str = "realtime",
         backend: str = "paper",
         tlog: str | Path | None = None,
+        truth: str | Path | None = None,
         duration_s: float | None = None,
         tick_s: float = 0.001,
         signing: Signing | None = None,
@@ -125,6 +129,9 @@ class SimServer:
         self.remote = remote
         self.clock = clock
         self.tlog = TlogWriter(tlog) if tlog else None
+        self.truth_path = Path(truth) if truth else None
+        if self.truth_path is not None:
+            self.ap.truth_log = []
         self.duration_steps = None if duration_s is None else steps_of(duration_s, self.plant.dt)
         self.period_steps = steps_of(cfg.run.control_period_s, self.plant.dt)
         self.tick_steps = steps_of(tick_s, self.plant.dt)
@@ -280,11 +287,16 @@ class SimServer:
                 self.stats.idle_advances += 1
                 self._advance(self.period_steps)
 
+    async def open(self) -> None:
+        """Bind the socket (an OSError if the address is taken); run() does it if needed."""
+        if self.endpoint.transport is None:
+            await self.endpoint.open(self.bind, self._on_datagram)
+
     async def run(self) -> dict[str, Any]:
         # Everything built so far (modules, compiled kernels, the plant) lives for the whole
         # run: keep it out of the collector's full passes, which would pause the clock.
         gc.freeze()
-        await self.endpoint.open(self.bind, self._on_datagram)
+        await self.open()
         if self.clock == "lockstep":
             self.endpoint.set_busy_poll(LOCKSTEP_BUSY_POLL_S)
         if self.clock == "lockstep":
@@ -307,7 +319,18 @@ class SimServer:
             self.endpoint.close()
             if self.tlog is not None:
                 self.tlog.close()
+            self._write_truth()
         return self.report()
+
+    def _write_truth(self) -> None:
+        """The plant's true state at each ATTITUDE of the flights (``sim --truth``)."""
+        if self.truth_path is None or self.ap.truth_log is None:
+            return
+        with self.truth_path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(TRUTH_COLUMNS)
+            for row in self.ap.truth_log:
+                w.writerow([f"{v:.9g}" for v in row])
 
     def stop(self) -> None:
         self._done.set()

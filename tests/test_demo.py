@@ -49,7 +49,7 @@ def test_demo_agrees_with_batch_and_is_deterministic(tmp_path: Path) -> None:
         "demo_tracking.png",
         "demo_errors.png",
         "demo_theta_hat.png",
-        "demo_torques.png",
+        "demo_outputs.png",
         "vehicle.tlog",
         "controller.tlog",
         "trace.csv",

@@ -94,13 +94,9 @@ def test_experiments_are_imported_only_by_the_command_line() -> None:
     users = {
         f.relative_to(REPO).as_posix()
         for f in files("quadmrac_offboard")
-        if "experiments" not in f.parts
+        if "experiments" not in f.parts and "cli" not in f.parts
         for mod, _ in imports(f)
         if mod.startswith("quadmrac_offboard.experiments")
     }
-    # the CLI, the demo (the CLI's demo command compares with a batch run) and the API
-    assert users <= {
-        "quadmrac_offboard/cli.py",
-        "quadmrac_offboard/demo.py",
-        "quadmrac_offboard/api.py",
-    }, users
+    # beside the command line (cli/), only the notebook API may
+    assert users <= {"quadmrac_offboard/api.py"}, users

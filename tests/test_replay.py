@@ -14,12 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink import mavutil
+from pymavlink.dialects.v20.common import MAVLink_attitude_message
 
 from quadmrac_offboard.cli import main
 from quadmrac_offboard.common.codec import MavCodec, frame_crc
 from quadmrac_offboard.common.config import bundled_config_path, load_config
 from quadmrac_offboard.control.trace import core_finite
 from quadmrac_offboard.logs.tlog_reader import messages, read_tlog
+from quadmrac_offboard.logs.tlog_scan import SC_SYSID, SC_T_US
 from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import COLUMNS, replay_records, stream
 
@@ -27,15 +29,22 @@ T0 = 1_765_000_000_000_000  # a 2025 timestamp (µs)
 
 
 def read_attitude(path: Path, sysid: int = 1) -> np.ndarray:
-    """(t_us, time_boot_ms, roll, pitch, yaw) of a system's ATTITUDE, as our reader and
-    codec see them."""
+    """(t_us, time_boot_ms, roll, pitch, yaw) of a system's ATTITUDE, decoded one frame at
+    a time by the flight's codec and, checked against it, all at once by Records.fields."""
     buf, recs, _ = read_tlog(path)
     rows = [
         (r.t_us, m.time_boot_ms, m.roll, m.pitch, m.yaw)
         for r, m in messages(buf, recs, frozenset({30}))
         if r.sysid == sysid
     ]
-    return np.array(rows, dtype=float)
+    one = np.array(rows, dtype=float)
+    head, att = recs.fields(buf, MAVLink_attitude_message)
+    mine = head[:, SC_SYSID] == sysid
+    table = np.column_stack(
+        [head[mine, SC_T_US]] + [att[k][mine] for k in ("time_boot_ms", "roll", "pitch", "yaw")]
+    ).astype(float)
+    assert np.array_equal(one.reshape(-1, 5), table.reshape(-1, 5))
+    return one
 
 
 def rec(frame: bytes, t_us: int) -> bytes:

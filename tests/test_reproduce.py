@@ -47,5 +47,6 @@ def test_reproduce_writes_tables_and_figures(tmp_path: Path) -> None:
     assert len(figs) == 19, figs
     assert [f[:5] for f in figs] == [f"fig{i:02d}" for i in range(1, 20)]
     assert (out / "supp01_theta_hat_nogyro.png").exists()
-    assert "100%" in proc.stderr  # the progress bar reaches its total
+    # stderr is a pipe here, not a terminal: no progress bar, no carriage returns in a log
+    assert "\r" not in proc.stderr and "100%" not in proc.stderr
     assert (out / "tables.md").read_text().startswith("# Reproduced tables")

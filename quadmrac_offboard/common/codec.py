@@ -212,8 +212,9 @@ class MavCodec:
                 out.append(f)
         return out
 
-    def decode_frame(self, raw: bytes | bytearray) -> Frame | None:
-        """One frame (already sliced by its length) -> Frame, or None with a counted reason."""
+    def decode_frame(self, raw: bytes | bytearray, crc_checked: bool = False) -> Frame | None:
+        """One frame (already sliced by its length) -> Frame, or None with a counted reason.
+        ``crc_checked``: a reader has checked this frame's CRC already (a tlog's)."""
         buf = bytearray(raw)
         v2 = buf[0] == STX_V2
         hl = HEADER_V2 if v2 else HEADER_V1
@@ -227,15 +228,18 @@ class MavCodec:
             msgid = buf[7] | (buf[8] << 8) | (buf[9] << 16)
         else:
             sysid, compid, msgid = buf[3], buf[4], buf[5]
-        crc = frame_crc(buf, hl, mlen, msgid)
-        if crc < 0:
-            self.rejects["unknown message id"] += 1
-            self.last_unknown_id = msgid
-            return None
         got = buf[hl + mlen] | (buf[hl + mlen + 1] << 8)
-        if got != crc:
-            self.rejects["bad CRC"] += 1
-            return None
+        if crc_checked and msgid in _CRC_EXTRA:
+            crc = got
+        else:
+            crc = frame_crc(buf, hl, mlen, msgid)
+            if crc < 0:
+                self.rejects["unknown message id"] += 1
+                self.last_unknown_id = msgid
+                return None
+            if got != crc:
+                self.rejects["bad CRC"] += 1
+                return None
         if self.signing is not None:
             if signed:
                 why = self.signing.verify(buf, sysid, compid)

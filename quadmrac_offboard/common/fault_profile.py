@@ -197,6 +197,23 @@ def load_profile(path: str | Path) -> FaultProfile:
     return profile_from_table(read_toml(p), str(p), p.stem)
 
 
+def resolve_profile(text: str | Path, what: str = "--faults") -> Path:
+    """A fault profile the user named: the file if it exists, else the bundled profile of
+    that name (``motor_loss`` or ``motor_loss.toml``); else a ConfigError naming both."""
+    from quadmrac_offboard.common.config import bundled_config_path
+
+    p = Path(text)
+    if p.is_file():
+        return p
+    if p.parent == Path("."):
+        for name in (p.name, p.name + ".toml"):
+            b = bundled_config_path("faults") / name
+            if b.is_file():
+                return b
+    names = ", ".join(q.stem for q in bundled_profiles())
+    raise ConfigError(str(p), what, f"no such file, and no bundled profile of that name ({names})")
+
+
 def bundled_profiles() -> list[Path]:
     """configs/faults/*.toml (or the installed copy), sorted by name."""
     from quadmrac_offboard.common.config import bundled_config_path

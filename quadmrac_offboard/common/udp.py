@@ -19,14 +19,6 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
-def parse_hostport(text: str, what: str) -> Addr:
-    """'HOST:PORT' -> (host, port), with an error naming the flag."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"{what}: expected HOST:PORT, got {text!r}")
-    return host, int(port)
-
-
 class _Protocol(asyncio.DatagramProtocol):
     def __init__(self, on_datagram: Callable[[bytes, Addr], None]) -> None:
         self.on_datagram = on_datagram

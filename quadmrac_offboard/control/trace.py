@@ -27,6 +27,7 @@ _MEAS = ("phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d")
 # (group, its columns) in order; units: rad, rad/s, m, m/s, N, N·m (docs/architecture.md)
 GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("t", ("t_s",)),  # time since the flight's (or run's, or log session's) start
+    ("clock", ("time_boot_s",)),  # the source's own clock: vehicle boot time, log time
     ("meas", _MEAS),  # what the controller stepped on (noisy in batch and flight)
     ("true", tuple(f"true_{c}" for c in _MEAS)),  # the plant's state, where known
     ("r", ("r_roll", "r_pitch", "r_yaw", "r_z")),  # reference r(t)
@@ -45,6 +46,7 @@ TRACE_COLUMNS: tuple[str, ...] = tuple(c for _, cols in GROUPS for c in cols)
 N_TRACE = len(TRACE_COLUMNS)
 _START = {g: TRACE_COLUMNS.index(cols[0]) for g, cols in GROUPS}
 TR_T = _START["t"]
+TR_TIME_BOOT = _START["clock"]
 TR_MEAS = _START["meas"]
 TR_TRUE = _START["true"]
 TR_R = _START["r"]
@@ -64,7 +66,7 @@ TR_REC_ACT = _START["rec_act"]
 CORE_COLUMNS: tuple[int, ...] = tuple(
     TRACE_COLUMNS.index(c)
     for g, cols in GROUPS
-    if g in ("t", "meas", "r", "u", "xm", "theta", "enorm", "mu", "frozen")
+    if g in ("t", "clock", "meas", "r", "u", "xm", "theta", "enorm", "mu", "frozen")
     for c in cols
 )
 
@@ -91,6 +93,7 @@ def empty_rows(n: int) -> np.ndarray:
 def trace_row(
     row: np.ndarray,
     t: float,
+    time_boot: float,
     meas: np.ndarray,
     truth: np.ndarray,
     r4: np.ndarray,
@@ -98,10 +101,12 @@ def trace_row(
     diag: np.ndarray,
     frozen: float,
 ) -> None:
-    """Fill the shared columns of one row from the step's vectors (``diag`` of the step
+    """Fill the shared columns of one row at time ``t`` (``time_boot`` on the source's own
+    clock) from the step's vectors (``diag`` of the step
     just taken: its xm is the reference state the sample was compared with). ``truth``
     is N_MEAS values, NaN where the plant's state is unknown."""
     row[TR_T] = t
+    row[TR_TIME_BOOT] = time_boot
     for q in range(N_MEAS):
         row[TR_MEAS + q] = meas[q]
         row[TR_TRUE + q] = truth[q]

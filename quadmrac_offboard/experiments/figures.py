@@ -28,9 +28,13 @@ _TORQUE = {
 }
 
 
+_SAVE: dict[str, Any] = {"fmt": "png", "dpi": 150}  # set by paper_figures for its figures
+
+
 def _save(fig: Any, path: Path) -> Path:
+    path = path.with_suffix("." + _SAVE["fmt"])
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=_SAVE["dpi"])
     plt.close(fig)
     return path
 
@@ -102,9 +106,15 @@ def torques(r: RunResult, title: str, path: Path) -> Path:
 
 
 def paper_figures(
-    results: dict[str, RunResult], out: Path, progress: Callable[[str], None] | None = None
+    results: dict[str, RunResult],
+    out: Path,
+    progress: Callable[[str], None] | None = None,
+    fmt: str = "png",
+    dpi: float = 150,
 ) -> list[Path]:
-    """Figs. 1-19 from the runs of :data:`quadmrac_offboard.experiments.paper.RUNS`."""
+    """Figs. 1-19 from the runs of :data:`quadmrac_offboard.experiments.paper.RUNS`, as
+    ``fmt`` files (png, pdf, svg) at ``dpi``."""
+    _SAVE.update(fmt=fmt, dpi=dpi)
     out.mkdir(parents=True, exist_ok=True)
     paths: list[Path] = []
 

@@ -118,7 +118,7 @@ def run_kernel(
                 row = rec[j]
                 for q in range(N_MEAS):
                     truth[q] = x[q]
-                trace_row(row, t, meas, truth, r4, u, diag, 0.0)
+                trace_row(row, t, t, meas, truth, r4, u, diag, 0.0)
                 for q in range(4):
                     row[TR_ROTOR + q] = x[X_W + q]
         rk4_step(pl, x, u, zeta, dt, work)

@@ -33,6 +33,7 @@ from quadmrac_offboard.experiments.kernel import (
     run_kernel,
     run_many,
 )
+from quadmrac_offboard.results import table
 from sim_bridge import rng as rng_mod
 from sim_bridge.disturbances import noise_model
 from sim_bridge.plant_backend import initial_state, noise_stds, plant_from_config
@@ -144,6 +145,10 @@ class RunResult:
 
     def col(self, name: str) -> np.ndarray:
         return self.trace[:, column(name)]
+
+    def table(self) -> Any:
+        """The trace with named columns (a pandas DataFrame, or a structured array)."""
+        return table(self.trace)
 
 
 def simulate(cfg: ExperimentConfig, record: bool = True) -> RunResult:

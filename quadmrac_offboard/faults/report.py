@@ -228,7 +228,7 @@ def markdown(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plots(doc: dict[str, Any], out: Path) -> list[Path]:
+def plots(doc: dict[str, Any], out: Path, fmt: str = "png", dpi: float = 150) -> list[Path]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -262,13 +262,13 @@ def plots(doc: dict[str, Any], out: Path) -> list[Path]:
         ax[0].set_title(f"tracking against {group} (× broken)")
         ax[1].set_yscale("log")
         ax[1].set_xlabel(xlabel)
-        ax[1].set_ylabel("largest |Θ̂ − Θ| over the flight")
+        ax[1].set_ylabel(r"largest $|\hat\Theta - \Theta|$ over the flight")
         ax[1].set_title(f"adaptation against {group}")
         handles, labels = ax[0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="lower center", ncol=5, fontsize=8)
         fig.tight_layout(rect=(0, 0.12, 1, 1))
-        path = out / f"faults_{group}.png"
-        fig.savefig(path, dpi=110)
+        path = out / f"faults_{group}.{fmt}"
+        fig.savefig(path, dpi=dpi)
         plt.close(fig)
         files.append(path)
     # Profiles x laws: e_rms relative to the same law's clean flight.
@@ -304,7 +304,7 @@ def plots(doc: dict[str, Any], out: Path) -> list[Path]:
             )
     fig.colorbar(im, ax=ax, label="log10(true error / the law's clean true error)")
     ax.set_title("tracking under each profile, relative to the same law without faults")
-    files.append(_save(fig, out / "faults_profiles.png"))
+    files.append(_save(fig, out / f"faults_profiles.{fmt}", dpi))
     return files
 
 
@@ -314,6 +314,7 @@ def run_report(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = str(Path(args.config) if args.config else bundled_config_path("fault_matrix.toml"))
+    show = getattr(args, "progress", False)
     base = load_config(cfg_path)  # a bad config fails here, naming its field
     laws = tuple(args.laws.split(",")) if args.laws else LAWS + VARIANTS
     for law in laws:
@@ -325,7 +326,7 @@ def run_report(args: argparse.Namespace) -> int:
     results: list[dict[str, Any] | None] = [None] * len(todo)
     jobs = [(c, cfg_path, args.duration) for c in todo]
     with tqdm(
-        total=len(todo), desc="faults report", unit="run", file=sys.stderr, disable=args.quiet
+        total=len(todo), desc="faults report", unit="run", file=sys.stderr, disable=not show
     ) as bar:
         if args.jobs <= 1:
             for i, j in enumerate(jobs):
@@ -355,7 +356,7 @@ def run_report(args: argparse.Namespace) -> int:
     (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
     md = markdown(doc)
     (out / "faults.md").write_text(md)
-    figs = plots(doc, out)
+    figs = plots(doc, out, getattr(args, "format", "png"), getattr(args, "dpi", 150))
     print(md.split("## The controller's own")[0])
     print(
         f"wrote {out / 'faults.json'}, {out / 'faults.md'} and {len(figs)} plots "

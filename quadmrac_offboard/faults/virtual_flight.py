@@ -22,6 +22,7 @@ from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.control.trace import TR_THETA, TR_TRUE, TR_XM, core_finite
 from quadmrac_offboard.faults.link import FaultPipe, Origin
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
+from quadmrac_offboard.results import table
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, steps_of
 from sim_bridge.server import batch_frames, warm_up
@@ -47,6 +48,10 @@ class VirtualFlightResult:
     # tracking error against the reference model (what a sensor fault hides from e).
     truth: np.ndarray
     true_e_rms: dict[str, float]
+
+    def table(self) -> Any:
+        """The trace with named columns (a pandas DataFrame, or a structured array)."""
+        return table(self.trace)
 
 
 def _datagrams(codec: MavCodec, msgs: list[Any]) -> list[bytes]:

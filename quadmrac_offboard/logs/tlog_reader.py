@@ -18,7 +18,9 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
+
+import numpy as np
 
 from quadmrac_offboard.common.codec import (
     _CRC_EXTRA,
@@ -65,9 +67,9 @@ class TlogReport:
         }
 
 
-@dataclass(frozen=True)
-class Record:
-    """One frame of a tlog: its timestamp and where its bytes are in the file's buffer."""
+class Record(NamedTuple):
+    """One frame of a tlog: its timestamp and where its bytes are in the file's buffer (a
+    tuple: a 10-minute log has about a million of them)."""
 
     t_us: int
     start: int
@@ -222,23 +224,124 @@ def _next_record(buf: bytes, start: int, n: int) -> int:
         j = c + 1
 
 
-def read_tlog(path: str | Path) -> tuple[bytes, list[Record], TlogReport]:
-    """The file's bytes, its good records and the report of what was skipped."""
+class Records:
+    """A tlog's good records: one int64 row each (logs/tlog_scan.py's SC_* columns), read
+    as :class:`Record` tuples; ``of(ids)`` picks one set of message ids without building a
+    tuple for every other record (a PX4 log's dozen streams, of which replay reads few)."""
+
+    def __init__(self, table: np.ndarray) -> None:
+        self.table = table
+
+    @classmethod
+    def from_list(cls, recs: list[Record]) -> Records:
+        return cls(np.array(recs, dtype=np.int64).reshape(-1, 7))
+
+    def __len__(self) -> int:
+        return len(self.table)
+
+    def __iter__(self) -> Iterator[Record]:
+        return (Record(*row) for row in self.table.tolist())
+
+    def __getitem__(self, i: int) -> Record:
+        return Record(*self.table[i].tolist())
+
+    def of(self, ids: frozenset[int] | set[int] | None) -> list[Record]:
+        """The records whose message id is in ``ids`` (all when None), in file order."""
+        t = self.table if ids is None else self.table[np.isin(self.table[:, 3], list(ids))]
+        return [Record(*row) for row in t.tolist()]
+
+    def fields(self, buf: bytes, msg_cls: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(records, payloads) of every frame of one message class: the records' rows
+        and a structured array of its fields in wire order, decoded in one pass."""
+        from quadmrac_offboard.logs.tlog_scan import copy_payloads
+
+        rows = self.table[self.table[:, 3] == msg_cls.id]
+        dtype = wire_dtype(msg_cls)
+        raw = np.zeros((len(rows), dtype.itemsize), dtype=np.uint8)
+        data = np.frombuffer(buf, dtype=np.uint8)
+        copy_payloads(data, np.ascontiguousarray(rows[:, 1]), np.ascontiguousarray(rows[:, 6]), raw)
+        return rows, raw.view(dtype).reshape(-1)
+
+
+_NP_TYPES = {
+    "I": "<u4",
+    "i": "<i4",
+    "H": "<u2",
+    "h": "<i2",
+    "B": "u1",
+    "b": "i1",
+    "Q": "<u8",
+    "q": "<i8",
+    "f": "<f4",
+    "d": "<f8",
+    "c": "S1",
+}
+
+
+def wire_dtype(msg_cls: Any) -> np.dtype[Any]:
+    """A numpy dtype of a pymavlink message class's payload, fields in wire order."""
+    import re
+
+    parts = re.findall(r"(\d*)([a-zA-Z])", msg_cls.unpacker.format[1:])
+    fields: list[tuple[Any, ...]] = []
+    for name, (count, code) in zip(msg_cls.ordered_fieldnames, parts, strict=True):
+        n = int(count) if count else 1
+        if code == "s":
+            fields.append((name, f"S{n}"))
+        elif n > 1:
+            fields.append((name, _NP_TYPES[code], (n,)))
+        else:
+            fields.append((name, _NP_TYPES[code]))
+    return np.dtype(fields)
+
+
+def read_tlog(path: str | Path) -> tuple[bytes, Records, TlogReport]:
+    """The file's bytes, its good records and the report of what was skipped: a clean file
+    through the compiled pass (logs/tlog_scan.py), anything else through the careful
+    reader above."""
     buf = Path(path).read_bytes()
+    fast = _scan(buf, str(path))
+    if fast is not None:
+        return buf, fast[0], fast[1]
     report = TlogReport(path=str(path))
-    return buf, list(iter_records(buf, report)), report
+    return buf, Records.from_list(list(iter_records(buf, report))), report
+
+
+_EXTRA_TABLE: np.ndarray | None = None
+
+
+def _scan(buf: bytes, path: str) -> tuple[Records, TlogReport] | None:
+    global _EXTRA_TABLE
+    from quadmrac_offboard.logs.tlog_scan import N_SC, scan_records
+
+    if _EXTRA_TABLE is None:
+        _EXTRA_TABLE = np.full(max(_CRC_EXTRA) + 1, -1, dtype=np.int64)
+        for mid, extra in _CRC_EXTRA.items():
+            _EXTRA_TABLE[mid] = extra
+    data = np.frombuffer(buf, dtype=np.uint8)
+    out = np.empty((len(buf) // 16 + 1, N_SC), dtype=np.int64)
+    n, signed, backwards, ok = scan_records(data, _EXTRA_TABLE, TS_MIN_US, TS_MAX_US, out)
+    if not ok:
+        return None
+    recs = Records(out[:n].copy())
+    report = TlogReport(path=path, bytes=len(buf), records=n)
+    report.signed_unverified = int(signed)
+    report.time_backwards = int(backwards)
+    ids, counts = np.unique(recs.table[:, 4] * 256 + recs.table[:, 5], return_counts=True)
+    report.systems.update(
+        {(int(i) >> 8, int(i) & 0xFF): int(c) for i, c in zip(ids, counts, strict=True)}
+    )
+    return recs, report
 
 
 def messages(
-    buf: bytes, recs: list[Record], wanted: frozenset[int] | None = None
+    buf: bytes, recs: Records, wanted: frozenset[int] | None = None
 ) -> Iterator[tuple[Record, Any]]:
     """(record, decoded message) for the records whose id is in ``wanted`` (all if None),
     decoded by the flight's codec; a frame it cannot decode is left out (the reader has
     checked every CRC already, so that is a payload pymavlink rejects)."""
     codec = MavCodec(255, 190)  # decodes only: its ids are never sent
-    for r in recs:
-        if wanted is not None and r.msgid not in wanted:
-            continue
-        f = codec.decode_frame(buf[r.start : r.end])
+    for r in recs.of(wanted):
+        f = codec.decode_frame(buf[r.start : r.end], crc_checked=True)
         if f is not None:
             yield r, f.msg

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import math
 import sys
 import time
@@ -21,26 +22,25 @@ import numpy as np
 from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
+from quadmrac_offboard.common.links import LinkSpec, parse_link
 from quadmrac_offboard.common.tlog import TlogWriter
-from quadmrac_offboard.common.udp import Addr, UdpEndpoint, parse_hostport
+from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
 from quadmrac_offboard.results import write_trace_csv
 
-
-def parse_url(url: str) -> tuple[str, Addr]:
-    """'udpin:HOST:PORT' (listen there) or 'udpout:HOST:PORT' (send there first)."""
-    kind, sep, rest = url.partition(":")
-    if not sep or kind not in ("udpin", "udpout", "udp"):
-        raise ValueError(f"--connect: expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-    return ("udpin" if kind == "udp" else kind), parse_hostport(rest, "--connect")
+LOG = logging.getLogger(__name__)
+# Session events shown as warnings (the rest as information).
+WARN_EVENTS = frozenset(
+    {"error", "link_lost", "left_offboard", "offboard_denied", "disarmed", "other_vehicle"}
+)
 
 
 class FlyApp:
     def __init__(
         self,
         cfg: ExperimentConfig,
-        connect: str = "udpin:0.0.0.0:14540",
+        connect: LinkSpec | str = "udpin:0.0.0.0:14540",
         tlog: str | Path | None = None,
         duration_s: float | None = None,
         progress: bool = True,
@@ -50,7 +50,10 @@ class FlyApp:
         link_faults: FaultProfile | None = None,
     ) -> None:
         self.cfg = cfg
-        self.mode, self.addr = parse_url(connect)
+        self.link = parse_link(connect) if isinstance(connect, str) else connect
+        if self.link.kind not in ("udpin", "udpout"):
+            raise ValueError(f"--connect {self.link.text}: {self.link.kind} is not available yet")
+        self.mode, self.addr = self.link.kind, (self.link.host, self.link.port)
         self.session = FlightSession(cfg, duration_s)
         self.codec = MavCodec(
             cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
@@ -74,6 +77,7 @@ class FlyApp:
         self.gcs_peers: dict[Addr, float] = {}
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at = math.inf
+        self._said = 0  # session events already shown
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
@@ -126,11 +130,27 @@ class FlyApp:
         self._after_input()
 
     def _after_input(self) -> None:
-        """After anything the session handled: the end, the progress bar, the timer."""
+        """After anything the session handled: what it says, the end, the progress bar,
+        the timer."""
+        self._say()
         if self.session.finished:
             self._done.set()
         self._tick_bar()
         self._rearm()
+
+    def _say(self) -> None:
+        """The session's new events and the vehicle's STATUSTEXTs, as they happen."""
+        s = self.session
+        while self._said < len(s.events):
+            e = s.events[self._said]
+            self._said += 1
+            level = logging.WARNING if e["kind"] in WARN_EVENTS else logging.INFO
+            LOG.log(level, "%s", e["text"])
+        while s.vehicle_texts:
+            severity, text = s.vehicle_texts.popleft()
+            # MAV_SEVERITY: 0-4 emergency..warning, 5 notice, 6 info, 7 debug
+            level = logging.WARNING if severity <= 4 else logging.INFO
+            LOG.log(level if severity < 7 else logging.DEBUG, "vehicle: %s", text)
 
     def _rearm(self) -> None:
         """Arm the one timer at the session's next deadline (an armed earlier one stays:
@@ -197,6 +217,10 @@ class FlyApp:
             )
         await self.endpoint.open(bind, self._on_datagram)
         self.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
+        if self.mode == "udpin":
+            LOG.info("waiting for a heartbeat on %s", self.link)
+        else:
+            LOG.info("calling the vehicle at %s", self.link)
         if self.mode == "udpout":
             self._send([self.session.heartbeat()])  # a udpout partner waits to hear us
         limit = self._start_timers()

@@ -47,20 +47,24 @@ class FlightRecord:
     def sample(
         self,
         t: float,
+        time_boot: float,
         meas: np.ndarray,
         r4: np.ndarray,
         u: np.ndarray,
         diag: np.ndarray,
         frozen: bool,
-    ) -> None:
-        """One flown control step: scored as the batch kernel scores it, and traced."""
+    ) -> np.ndarray:
+        """One flown control step (``t`` into the flight, ``time_boot`` on the vehicle's
+        clock): scored as the batch kernel scores it, and traced; returns its trace row
+        (the columns the flight has no value for are NaN, for the caller to fill)."""
         past_sup = t >= self.sup_after_s - 1e-9
         accumulate_sample(self.metrics, diag, self.theta_ideal, r4[R_Z] - meas[M_Z], past_sup)
         track_theta_peak(self.metrics, diag)
         row = np.empty(N_TRACE)
         row[:] = np.nan
-        trace_row(row, t, meas, _NO_TRUTH, r4, u, diag, 1.0 if frozen else 0.0)
+        trace_row(row, t, time_boot, meas, _NO_TRUTH, r4, u, diag, 1.0 if frozen else 0.0)
         self.trace.append(row)
+        return row
 
     @property
     def samples(self) -> int:

@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadmrac_offboard.common.codec import Frame
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.kinematics import quaternion_to_euler
+from quadmrac_offboard.common.links import LinkSpec
 from quadmrac_offboard.offboard.app import FlyApp
 from quadmrac_offboard.offboard.session import Phase
 
@@ -62,7 +63,7 @@ MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
 class MavsdkFlyApp(FlyApp):
     """FlyApp with MAVSDK underneath instead of our UDP endpoint and codec."""
 
-    def __init__(self, cfg: ExperimentConfig, connect: str, **kw: Any) -> None:
+    def __init__(self, cfg: ExperimentConfig, connect: LinkSpec | str, **kw: Any) -> None:
         super().__init__(cfg, connect=connect, **kw)
         if self.mode != "udpin":
             raise ValueError("--transport mavsdk: use --connect udpin:HOST:PORT")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,6 +150,8 @@ class FlightSession:
         self.started_wall: float | None = None
         self.last_timer_wall = -math.inf
         self.offboard_denials = 0
+        # The vehicle's STATUSTEXTs (severity, text), for the adapter to show as they come.
+        self.vehicle_texts: deque[tuple[int, str]] = deque(maxlen=64)
 
     def _warm_up(self) -> None:
         """Load the compiled step now: its first call costs up to seconds, which a lockstep
@@ -164,7 +167,7 @@ class FlightSession:
         self.commands.at(0.0, self.r4)
         accumulate_sample(np.zeros(N_MT), self.ctrl.diag, np.zeros(3), 0.0, False)
         FlightRecord(np.zeros(3), self.record.bounds, 0.0).sample(
-            0.0, meas, self.r4, self.ctrl.u, self.ctrl.diag, False
+            0.0, 0.0, meas, self.r4, self.ctrl.u, self.ctrl.diag, False
         )
         euler_to_quaternion(0.0, 0.0, 0.0)
         signals.body_rate_command(np.zeros(4), 0.0, 0.0, (1.0, 1.0, 1.0))
@@ -283,6 +286,7 @@ class FlightSession:
             self._on_ack(m, out)
         elif t == "STATUSTEXT":
             txt = m.text if isinstance(m.text, str) else m.text.decode(errors="replace")
+            self.vehicle_texts.append((int(m.severity), txt))
             if "Failsafe" in txt or "denied" in txt:
                 self._event("vehicle", txt)
         elif t == "ATTITUDE":
@@ -518,7 +522,7 @@ class FlightSession:
         sp = self.encoder.from_u(u, round(self.vt * 1000), meas, self.ctrl.diag)
         self.last_setpoint = sp
         out.append(sp)
-        self.record.sample(t, meas, self.r4, u, self.ctrl.diag, self.frozen)
+        self.record.sample(t, self.vt, meas, self.r4, u, self.ctrl.diag, self.frozen)
 
     def _end_flight(self, out: list[Any]) -> None:
         self.z_end = self.z_up

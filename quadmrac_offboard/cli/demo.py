@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import subprocess
 import sys
@@ -13,10 +14,17 @@ import time
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.common.config import bundled_config_path, load_config
+import numpy as np
+
+from quadmrac_offboard.common.config import bundled_config_path, load_config, resolve_config
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.udp import free_udp_port
 from quadmrac_offboard.control.layout import AXES
+from quadmrac_offboard.control.trace import TR_TRUE, TRACE_COLUMNS
+from quadmrac_offboard.results import read_trace_csv, write_trace_csv
+from sim_bridge.server import TRUTH_COLUMNS
+
+LOG = logging.getLogger(__name__)
 
 METRICS = ("e_rms", "e_sup", "e_norm_discrete")
 
@@ -75,27 +83,53 @@ def print_table(summary: dict[str, Any]) -> None:
     )
 
 
+def merge_truth(trace_path: Path, truth_path: Path) -> int:
+    """The vehicle's true state (``sim --truth``) into the flight trace's ``true_*``
+    columns, matched on vehicle time; returns how many rows got it."""
+    if not truth_path.is_file() or not trace_path.is_file():
+        return 0
+    tr = read_trace_csv(trace_path)
+    truth = read_trace_csv(truth_path)
+    if not tr or not truth or not len(truth["time_boot_ms"]):
+        return 0
+    at = {int(ms): i for i, ms in enumerate(truth["time_boot_ms"])}
+    rows = np.column_stack([tr[c] for c in TRACE_COLUMNS])
+    n = 0
+    for k, tb in enumerate(tr["time_boot_s"]):
+        j = at.get(round(tb * 1000))
+        if j is None:
+            continue
+        n += 1
+        for q, name in enumerate(TRUTH_COLUMNS[1:]):
+            rows[k, TR_TRUE + q] = truth[name][j]
+    write_trace_csv(trace_path, rows)
+    return n
+
+
 def run_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg_path = Path(args.config) if args.config else bundled_config_path("demo.toml")
+    cfg_path = resolve_config(args.config) if args.config else bundled_config_path("demo.toml")
     cfg = load_config(cfg_path)  # fails here, with the field and file, before any process
     duration = args.duration if args.duration is not None else cfg.run.duration_s
     sim_port, ctl_port = free_udp_port(), free_udp_port()
     clock = "realtime" if args.realtime else "lockstep"
     faults: list[str] = []
     if getattr(args, "faults", None):
-        from quadmrac_offboard.common.fault_profile import load_profile
+        from quadmrac_offboard.common.fault_profile import load_profile, resolve_profile
 
-        profile = load_profile(args.faults)  # fails here, naming the field, before any process
+        path = resolve_profile(args.faults)
+        profile = load_profile(path)  # fails here, naming the field, before any process
         if profile.has_link_faults and clock == "lockstep":
             # A lockstep vehicle waits for each setpoint: a lost or delayed datagram would
             # stall its clock rather than age its telemetry. Link faults are wall-clock faults.
-            print("quadmrac demo: link faults: flying on the real-time clock", file=sys.stderr)
+            LOG.info("link faults: flying on the real-time clock")
             clock = "realtime"
-        faults = ["--faults", str(args.faults)]
+        faults = ["--faults", str(path)]
+    verbosity = ["-q"] if args.quiet else ["-v"] * args.verbose
     vehicle_tlog, ctl_tlog = out / "vehicle.tlog", out / "controller.tlog"
     summary_path, trace_path = out / "summary.json", out / "trace.csv"
+    truth_path = out / "vehicle_truth.csv"
     sim_cmd = _cli(
         "sim",
         "--bind",
@@ -110,9 +144,11 @@ def run_demo(args: argparse.Namespace) -> int:
         str(cfg_path),
         "--tlog",
         str(vehicle_tlog),
+        "--truth",
+        str(truth_path),
         "--report",
         str(out / "vehicle_report.json"),
-        "--quiet",
+        "-q",
         *faults,
     )
     fly_cmd = _cli(
@@ -130,7 +166,9 @@ def run_demo(args: argparse.Namespace) -> int:
         "--duration",
         str(duration),
         *faults,
-    ) + (["--quiet"] if args.quiet else [])
+        *verbosity,
+    )
+    LOG.info("vehicle (%s plant, %s clock) and controller on 127.0.0.1", args.backend, clock)
     t0 = time.perf_counter()
     sim = subprocess.Popen(sim_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -161,6 +199,7 @@ def run_demo(args: argparse.Namespace) -> int:
         ]
         keys = ("rx_frames", "tx_frames", "rejected", "events", "failsafes", "vehicle_faults")
         summary["vehicle"] = {k: rep.get(k) for k in keys}
+    summary["truth_rows"] = merge_truth(trace_path, truth_path)
     # The batch simulation is of the paper's plant: only that backend has a twin to agree with.
     comparable = (
         clock == "lockstep" and args.backend == "paper" and not cfg.command.csv and not faults
@@ -170,16 +209,16 @@ def run_demo(args: argparse.Namespace) -> int:
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
     from quadmrac_offboard.offboard.plots import demo_plots
 
-    figs = demo_plots(trace_path, out)
+    figs = demo_plots(trace_path, out, summary, args.format, args.dpi)
     print_table(summary)
     if "agreement" in summary:
         print(
             f"agreement with the batch run: largest relative difference "
             f"{100 * summary['agreement']['max_rel_diff']:.3f} %"
         )
-    print(f"wrote {summary_path}, {len(figs)} plots, tlogs in {out} ({wall:.1f} s wall)")
+    LOG.info("wrote %s, %d plots, tlogs in %s (%.1f s wall)", summary_path, len(figs), out, wall)
     if summary.get("error"):
-        print(f"quadmrac demo: controller: {summary['error']}", file=sys.stderr)
+        LOG.error("controller: %s", summary["error"])
         return 1
     if any(not math.isfinite(summary["axes"][ax]["e_rms"]) for ax in AXES):
         return 1

@@ -1,0 +1,374 @@
+"""The subcommands of ``quadmrac``. Each checks what it was given (cli/checks.py) before
+it computes or connects anything, then calls into the package."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any
+
+from quadmrac_offboard.cli import checks
+from quadmrac_offboard.cli.console import progress_bar, progress_wanted
+from quadmrac_offboard.common.errors import QuadmracError
+
+LOG = logging.getLogger(__name__)
+
+
+def _config_path(text: str | None, default: str) -> Path:
+    from quadmrac_offboard.common.config import bundled_config_path, resolve_config
+
+    return resolve_config(text) if text else bundled_config_path(default)
+
+
+def _profile(args: argparse.Namespace) -> Any:
+    """--faults PROFILE (a file or a bundled profile's name) as a FaultProfile, or None."""
+    if not getattr(args, "faults", None):
+        return None
+    from quadmrac_offboard.common.fault_profile import load_profile, resolve_profile
+
+    return load_profile(resolve_profile(args.faults))
+
+
+def _signing(args: argparse.Namespace) -> dict[str, Any]:
+    """--signing-key / --require-signing as the codec's keyword arguments."""
+    from quadmrac_offboard.common.codec import Signing, signing_key
+
+    if args.signing_key is None:
+        if args.require_signing:
+            raise checks.UsageError("--require-signing needs --signing-key")
+        return {}
+    try:
+        key = signing_key(args.signing_key)
+    except ValueError as exc:
+        raise checks.UsageError(str(exc)) from None
+    return {"signing": Signing(key), "require_signed": bool(args.require_signing)}
+
+
+def _hostport(text: str, flag: str) -> tuple[str, int]:
+    from quadmrac_offboard.common.links import parse_hostport
+
+    try:
+        host, port = parse_hostport(text, flag)
+    except ValueError as exc:
+        raise checks.UsageError(str(exc)) from None
+    return checks.resolvable(host, flag), port
+
+
+def _link(text: str, flag: str) -> Any:
+    from quadmrac_offboard.common.links import parse_link
+
+    try:
+        spec = parse_link(text, flag)
+    except ValueError as exc:
+        raise checks.UsageError(str(exc)) from None
+    if spec.kind != "serial":
+        checks.resolvable(spec.host, flag)
+    return spec
+
+
+def _write_report(report: dict[str, Any], where: str | None) -> None:
+    text = json.dumps(report, indent=2)
+    if where == "-":
+        print(text)
+    elif where:
+        Path(where).write_text(text + "\n")
+
+
+# ---------------------------------------------------------------- reproduce, calibrate
+def reproduce(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.experiments import figures, paper
+
+    out = checks.output_dir(args.out)
+    base = load_config(_config_path(args.config, "paper.toml"))
+    t0 = time.perf_counter()
+    n_total = len(paper.RUNS) + (0 if args.no_figures else figures.N_FIGURES)
+    with progress_bar(
+        progress_wanted(args.quiet), total=n_total, desc="reproduce", unit="step"
+    ) as bar:
+
+        def tick(name: str) -> None:
+            bar.set_postfix_str(name)
+            bar.update(1)
+
+        rep = paper.run_all(base, progress=tick)
+        if not args.no_figures:
+            figures.paper_figures(rep.results, out, progress=tick, fmt=args.format, dpi=args.dpi)
+    wall = time.perf_counter() - t0
+    doc = paper.write_outputs(base, rep, out, wall)
+    print(paper.tables_markdown(doc).split("## Every run")[0])
+    LOG.info("wrote %s, %s and figures in %.1f s", out / "tables.json", out / "tables.md", wall)
+    return 0
+
+
+def calibrate(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.experiments.calibrate import (
+        CONFIRM_SEEDS,
+        N_CONFIRM,
+        SEEDS,
+        TABLE1,
+        calibrate,
+        mean_norms,
+        n_candidates,
+    )
+
+    base = load_config(_config_path(args.config, "paper.toml"))
+    t0 = time.perf_counter()
+    with progress_bar(
+        progress_wanted(args.quiet), total=n_candidates(), desc="calibrate", unit="cand"
+    ) as bar:
+        scored = calibrate(base, progress=bar.update)
+    print(f"Table 1: {TABLE1}")
+    print(
+        f"screened on seeds {SEEDS[0]}-{SEEDS[-1]}; the best {N_CONFIRM} again on seeds "
+        f"{CONFIRM_SEEDS[0]}-{CONFIRM_SEEDS[-1]} and ranked by the mean over all "
+        f"{len(SEEDS) + len(CONFIRM_SEEDS)} ({time.perf_counter() - t0:.0f} s)"
+    )
+    for score, cand, ms in scored[: args.top]:
+        vals = "  ".join(f"{ax} ‖e‖ {e:.2f} ‖Θ̃‖ {th:.2f}" for ax, (e, th) in mean_norms(ms).items())
+        print(f"{score:8.4f}  n={len(ms):2d}  {cand}  {vals}")
+    return 0
+
+
+# ---------------------------------------------------------------- services: sim, faults proxy
+def _serve(
+    run: Callable[[], Awaitable[dict[str, Any]]],
+    stop: Callable[[], None],
+    args: argparse.Namespace,
+) -> dict[str, Any]:
+    """Run a service until it ends or SIGINT/SIGTERM; return its report."""
+    import asyncio
+    import signal
+
+    async def serve() -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop)
+        return await run()
+
+    report = asyncio.run(serve())
+    _write_report(report, args.report)
+    return report
+
+
+def sim(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.common.config import load_config
+    from sim_bridge.server import SimServer
+
+    checks.output_file(None if args.report == "-" else args.report, "--report")
+    checks.output_file(args.tlog, "--tlog")
+    checks.output_file(args.truth, "--truth")
+    bind = _hostport(args.bind, "--bind")
+    remote = None if args.remote == "none" else _hostport(args.remote, "--remote")
+    cfg = load_config(_config_path(args.config, "paper.toml"))
+    profile = _profile(args)
+    if profile is not None and profile.has_link_faults:
+        LOG.warning(
+            "%s: the link faults are applied by the controller (fly --faults) or the proxy "
+            "(quadmrac faults), not here",
+            args.faults,
+        )
+    try:
+        server = SimServer(
+            cfg,
+            bind=bind,
+            remote=remote,
+            clock=args.clock,
+            backend=args.backend,
+            tlog=args.tlog,
+            truth=args.truth,
+            duration_s=args.duration,
+            faults=profile,
+            **_signing(args),
+        )
+    except ValueError as exc:
+        raise checks.UsageError(str(exc)) from None
+
+    async def run() -> dict[str, Any]:
+        try:
+            await server.open()
+        except OSError as exc:
+            raise checks.UsageError(f"--bind {args.bind}: {exc.strerror or exc}") from None
+        LOG.info(
+            "%s plant, %s clock, listening on %s, sending to %s; Ctrl-C to stop",
+            args.backend,
+            args.clock,
+            args.bind,
+            args.remote,
+        )
+        return await server.run()
+
+    rep = _serve(run, server.stop, args)
+    LOG.info(
+        "%.1f s simulated; %d frames in, %d out; %d flight(s)",
+        rep["sim_time_s"],
+        rep["rx_frames"],
+        rep["tx_frames"],
+        rep["flights"],
+    )
+    return 0
+
+
+def faults(args: argparse.Namespace) -> int:
+    if args.faults_command == "report":
+        from quadmrac_offboard.faults.report import run_report
+
+        checks.output_dir(args.out)
+        args.config = str(_config_path(args.config, "fault_matrix.toml"))
+        args.progress = progress_wanted(args.quiet)
+        return run_report(args)
+    if not args.profile:
+        raise checks.UsageError(
+            "faults needs --profile PROFILE (the proxy) or the report subcommand"
+        )
+    import dataclasses
+
+    from quadmrac_offboard.common.fault_profile import load_profile, resolve_profile
+    from quadmrac_offboard.faults.runtime import FaultProxy
+
+    checks.output_file(None if args.report == "-" else args.report, "--report")
+    profile = load_profile(resolve_profile(args.profile))
+    if args.seed is not None:
+        profile = dataclasses.replace(profile, seed=args.seed)
+    proxy = FaultProxy(
+        profile,
+        vehicle_side=_hostport(args.listen, "--listen"),
+        controller=_hostport(args.controller, "--controller"),
+        vehicle=_hostport(args.vehicle, "--vehicle") if args.vehicle else None,
+        controller_side=(
+            _hostport(args.controller_side, "--controller-side")
+            if args.controller_side
+            else ("127.0.0.1", 0)
+        ),
+    )
+    if profile.has_vehicle_faults:
+        LOG.warning(
+            "%s: sensor and plant faults are the simulator's (sim --faults); the proxy "
+            "applies the link part",
+            args.profile,
+        )
+
+    async def run() -> dict[str, Any]:
+        try:
+            await proxy.start()
+        except OSError as exc:
+            raise checks.UsageError(f"--listen {args.listen}: {exc.strerror or exc}") from None
+        local = proxy.controller_ep.local
+        LOG.info(
+            "profile %s (seed %d); vehicle side %s, controller %s from %s:%d; Ctrl-C to stop",
+            profile.name,
+            profile.seed,
+            args.listen,
+            args.controller,
+            local[0],
+            local[1],
+        )
+        return await proxy.run(args.duration)
+
+    _serve(run, proxy.stop, args)
+    return 0
+
+
+# ---------------------------------------------------------------- fly, replay, demo
+def fly(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.offboard.app import FlyApp, write_summary
+
+    summary = checks.output_file(args.summary, "--summary")
+    trace = checks.output_file(args.trace, "--trace")
+    checks.output_file(args.tlog, "--tlog")
+    link = _link(args.connect, "--connect")
+    overrides: dict[str, object] = {}
+    if args.output:
+        overrides["offboard"] = {"output": args.output}
+    cfg = load_config(_config_path(args.config, "paper.toml"), overrides or None)
+    profile = _profile(args)
+    app_cls: Any = FlyApp
+    extra: dict[str, Any] = {}
+    if profile is not None:
+        if profile.has_vehicle_faults:
+            LOG.warning(
+                "%s: its sensor and plant faults are applied by the simulator (sim --faults), "
+                "not here",
+                args.faults,
+            )
+        extra["link_faults"] = profile
+    if args.transport == "mavsdk":
+        from quadmrac_offboard.offboard.mavsdk_link import MavsdkFlyApp
+
+        app_cls = MavsdkFlyApp
+        if profile is not None and profile.has_link_faults:
+            raise checks.UsageError(
+                "--faults with --transport mavsdk: MAVSDK owns its socket; put the proxy "
+                "(quadmrac faults --profile FILE) between it and the vehicle instead"
+            )
+        extra = {}
+    try:
+        app = app_cls(
+            cfg,
+            connect=link,
+            tlog=args.tlog,
+            duration_s=args.duration,
+            progress=progress_wanted(args.quiet),
+            **_signing(args),
+            **extra,
+        )
+    except ValueError as exc:
+        raise checks.UsageError(str(exc)) from None
+    try:
+        doc = asyncio.run(app.run())
+    except OSError as exc:
+        raise QuadmracError(f"--connect {args.connect}: {exc.strerror or exc}") from None
+    if summary is not None:
+        write_summary(doc, summary)
+    if trace is not None:
+        app.write_trace(trace)
+    if doc["error"]:
+        LOG.error("%s", doc["error"])
+        return 1
+    return 0
+
+
+def replay(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.replay import run_replay, stream
+
+    path = checks.input_file(args.file, "FILE")
+    if args.stream:
+        if not args.connect:
+            raise checks.UsageError("--stream needs --connect udpout:HOST:PORT")
+        spec = _link(args.connect, "--connect")
+        if spec.kind != "udpout":
+            raise checks.UsageError(
+                f"--connect: --stream sends, so use udpout:HOST:PORT, not {spec.kind}"
+            )
+        stream(str(path), (spec.host, spec.port), args.speed, args.sysid, args.quiet)
+        return 0
+    if not args.out:
+        raise checks.UsageError("replay needs --out DIR (or --stream --connect URL)")
+    out = checks.output_dir(args.out)
+    cfg = load_config(_config_path(args.config, "demo.toml"))
+    return run_replay(
+        cfg,
+        str(path),
+        out,
+        args.sysid,
+        progress_wanted(args.quiet),
+        args.reference,
+        fmt=args.format,
+        dpi=args.dpi,
+    )
+
+
+def demo(args: argparse.Namespace) -> int:
+    from quadmrac_offboard.cli.demo import run_demo
+
+    checks.output_dir(args.out)
+    return run_demo(args)
