@@ -346,9 +346,9 @@ def test_dataflash_centidegrees_and_baro_fallback(tmp_path: Path, flight: Flight
         "ATT": {"TimeUS": t, "Roll": np.full(100, -12.34), "Yaw": np.full(100, 270.0)},
         "BARO": {
             "TimeUS": np.repeat(t[::10], 2),
-            "I": np.tile([0, 1], 10),
-            "Alt": np.tile([10.0, 99.0], 10),
-            "CRt": np.tile([0.5, 9.0], 10),
+            "I": np.tile([1, 0], 10),  # the second barometer logged first
+            "Alt": np.tile([99.0, 10.0], 10),
+            "CRt": np.tile([9.0, 0.5], 10),
         },
     }
     log = read_dataflash(
@@ -587,6 +587,12 @@ def test_damage_names(tmp_path: Path, flight: Flight) -> None:
     short.write_bytes(data[:10])
     log = read_ulog(short)
     assert log.damage == {"truncated header": 1} and log.sessions == []
+    flags = bytearray(data)
+    flags[16 + 3 + 8 + 2] |= 0x10  # an incompatible flag pyulog does not know
+    fl = tmp_path / "flags.ulg"
+    fl.write_bytes(bytes(flags))
+    log = read_ulog(fl)
+    assert log.damage == {"unknown incompatible flag": 1} and len(log.sessions[0]) == 2000
 
     df = write_dataflash(tmp_path / "a.bin", flight.dataflash())
     data = df.path.read_bytes()
@@ -604,6 +610,22 @@ def test_damage_names(tmp_path: Path, flight: Flight) -> None:
     padded.write_bytes(data + b"\xff" * 200)  # unwritten flash after the last message
     log = read_dataflash(padded)
     assert log.damage == {} and "blank bytes" in log.notes[0]
+
+
+def test_pyulog_failing_is_one_note(
+    tmp_path: Path, flight: Flight, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import quadmrac_offboard.logs.ulog as ulog_mod
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise RuntimeError("cannot parse")
+
+    path = flight.write_ulog(tmp_path / "a.ulg").path
+    monkeypatch.setattr(ulog_mod, "ULog", refuse)
+    log = read_ulog(path)
+    assert log.sessions == [] and log.damage == {"unreadable (pyulog)": 1}
+    assert "pyulog could not read the file: RuntimeError: cannot parse" in log.notes
+    assert "vehicle_attitude" in log.topics  # the framing pass still took the census
 
 
 # ---------------------------------------------------------------------------------------
@@ -691,6 +713,7 @@ def test_ulog_vehicle_type(
         ("ArduPlane V4.5.0 (abc)", {"Q_ENABLE": 0.0}, "fixed_wing", "FBWA"),
         ("ArduPlane V4.5.0 (abc)", {"Q_ENABLE": 1.0}, "vtol", "FBWA"),
         ("ArduCopter V4.4.0 (abc)", {"FRAME_CLASS": 6.0}, "unknown", "LOITER"),  # a heli
+        ("APM:Copter V3.6.12 (abc)", {"FRAME_CLASS": 2.0}, "multirotor", "LOITER"),
         ("", {}, "unknown", "MODE_5"),
     ],
 )

@@ -77,7 +77,9 @@ _FIRMWARE: dict[str, tuple[int, str]] = {
 # order they must be tried ("ArduRover" before its older name "Rover")
 _BANNERS = (
     ("ArduCopter", "copter"),
+    ("APM:Copter", "copter"),  # before 3.7
     ("ArduPlane", "plane"),
+    ("APM:Plane", "plane"),
     ("ArduRover", "rover"),
     ("APMrover2", "rover"),
     ("Rover", "rover"),
@@ -249,6 +251,17 @@ class _Rows:
         for k, v in values.items():
             self.cols.setdefault(k, []).append(v)
 
+    def first_instance(self) -> _Rows:
+        """The rows of the lowest instance ``I`` (all of them if there is no ``I``)."""
+        inst = self.cols.get("I")
+        if inst is None or not inst:
+            return self
+        keep = np.asarray(inst) == np.nanmin(inst)
+        return _Rows(
+            np.asarray(self.t)[keep].tolist(),
+            {k: np.asarray(v)[keep].tolist() for k, v in self.cols.items()},
+        )
+
     def stream(self, source: str, scale: dict[str, tuple[str, float]]) -> Stream | None:
         """Columns renamed and scaled (``{"p": ("R", deg)}``), None if one is absent."""
         if not self.t:
@@ -285,14 +298,13 @@ class _Read:
     params: dict[str, float] = field(default_factory=dict)
     banners: list[str] = field(default_factory=list)
     build: int | None = None
-    baro_instance: int | None = None
 
 
 _FIELDS = {
     "ATT": ("Roll", "Pitch", "Yaw", "DesRoll", "DesPitch", "DesYaw"),
     "RATE": ("R", "P", "Y", "RDes", "PDes", "YDes"),
     "CTUN": ("Alt", "CRt", "ThO"),
-    "BARO": ("Alt", "CRt"),
+    "BARO": ("I", "Alt", "CRt"),
 }
 
 
@@ -303,12 +315,6 @@ def _read_messages(reader: _IndexedReader) -> _Read:
         typ = m.get_type()
         t = _time_s(m)
         if typ in _FIELDS:
-            if typ == "BARO":
-                inst = int(getattr(m, "I", 0))
-                if out.baro_instance is None:
-                    out.baro_instance = inst
-                if inst != out.baro_instance:
-                    continue
             have = m.get_fieldnames()
             out.rows[typ].add(t, {k: _num(m, k) for k in _FIELDS[typ] if k in have})
         elif typ == "MODE":
@@ -413,7 +419,13 @@ def _streams(
     )
     if att is not None:
         sources["attitude"] = "ATT"
-        att.cols["yaw"] = wrap_pi(att.cols["yaw"])
+        # no redundancy in ATT to catch a flipped bit (a quaternion's norm does in ULog):
+        # an angle out of its range marks the sample invalid (NaN, dropped and counted)
+        c = att.cols
+        bad = (np.abs(c["roll"]) > math.pi) | (np.abs(c["pitch"]) > math.pi / 2 + 1e-6)
+        bad |= np.abs(c["yaw"]) > 2 * math.pi
+        c["roll"][bad] = np.nan
+        c["yaw"] = wrap_pi(c["yaw"])
     sp = r.rows["ATT"].stream(
         "ATT",
         {"sp_roll": ("DesRoll", _DEG), "sp_pitch": ("DesPitch", _DEG), "sp_yaw": ("DesYaw", _DEG)},
@@ -437,11 +449,11 @@ def _streams(
     if alt is None:
         alt = ctun.stream("CTUN", {"z_m": ("Alt", 1.0)})
     if alt is None:
-        baro = r.rows["BARO"]
+        baro = r.rows["BARO"].first_instance()
         alt = baro.stream("BARO", {"z_m": ("Alt", 1.0), "vz_mps": ("CRt", 1.0)})  # CRt in m/s
         alt = alt or baro.stream("BARO", {"z_m": ("Alt", 1.0)})
-        if alt is not None and r.baro_instance is not None:
-            alt = Stream(f"BARO[{r.baro_instance}]", alt.t_s, alt.cols)
+        if alt is not None and "I" in baro.cols:
+            alt = Stream(f"BARO[{int(np.nanmin(baro.cols['I']))}]", alt.t_s, alt.cols)
     if alt is not None:
         held.append(alt)
         sources["altitude"] = alt.source

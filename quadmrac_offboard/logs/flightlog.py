@@ -28,6 +28,22 @@ AUTOPILOTS = ("px4", "ardupilot", "unknown")
 VEHICLE_TYPES = ("multirotor", "fixed_wing", "rover", "submarine", "vtol", "unknown")
 FORMATS = ("ulog", "dataflash", "tlog")
 
+# What no vehicle reaches: beyond it a held value is a corrupt sample (NaN, counted).
+PLAUSIBLE = {
+    "p": 50.0,  # rad/s (a racing quad flips at ~35)
+    "q": 50.0,
+    "r": 50.0,
+    "sp_p": 50.0,
+    "sp_q": 50.0,
+    "sp_r": 50.0,
+    "z_m": 1e5,  # m, from the deepest sea to above any aircraft
+    "vz_mps": 1e3,
+    "sp_roll": 2 * math.pi,
+    "sp_pitch": 2 * math.pi,
+    "sp_yaw": 2 * math.pi,
+    "sp_thrust": 10.0,  # normalised; PX4 and ArduPilot stay within 0..1
+}
+
 # Columns a session always has (NaN where the log has none), in this order.
 HELD_COLUMNS = (
     "p",
@@ -206,6 +222,19 @@ def _clean(stream: Stream, damage: Counter[str], strict: bool) -> _Clean:
     return _Clean(t, cols, epoch)
 
 
+def _plausible(stream: Stream, damage: Counter[str]) -> Stream:
+    """NaN for values no vehicle reaches (a flipped bit, a torn record)."""
+    cols = {}
+    for k, v in stream.cols.items():
+        limit = PLAUSIBLE.get(k)
+        bad = np.isinf(v) | (np.abs(v) > limit) if limit is not None else np.isinf(v)
+        if np.any(bad):
+            damage["out-of-range value"] += int(np.count_nonzero(bad))
+            v = np.where(bad, np.nan, v)
+        cols[k] = v
+    return Stream(stream.source, stream.t_s, cols)
+
+
 def _hold(src: _Clean, epoch: int, t_q: F64) -> dict[str, F64]:
     """Zero-order hold of ``src``'s columns at ``t_q``, from samples of one clock epoch."""
     sel = src.epoch == epoch
@@ -269,9 +298,9 @@ def build_sessions(
     if (bad := int(ok.size - np.count_nonzero(ok))) > 0:
         damage["invalid attitude sample"] += bad
         att = _Clean(att.t[ok], {k: v[ok] for k, v in att.cols.items()}, att.epoch[ok])
-    others = [_clean(s, Counter(), strict=False) for s in held]  # only attitude counts
-    arm = _clean(armed, Counter(), strict=False) if armed is not None else None
-    mod = _clean(modes, Counter(), strict=False) if modes is not None else None
+    others = [_clean(_plausible(s, damage), damage, strict=False) for s in held]
+    arm = _clean(armed, damage, strict=False) if armed is not None else None
+    mod = _clean(modes, damage, strict=False) if modes is not None else None
     n_att_epochs = int(att.epoch[-1]) + 1 if att.t.size else 0
     for s, c in zip(held, others, strict=True):
         n = int(c.epoch[-1]) + 1 if c.t.size else 0

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from pyulog import ULog
+from pyulog.exceptions import ULogIncompatibleFlagException
 
 from quadmrac_offboard.logs.detect import ULOG_MAGIC, detect_bytes, wrong_format
 from quadmrac_offboard.logs.flightlog import (
@@ -348,13 +349,38 @@ def _census(buf: bytes, at: NDArray[np.int64], scan: _Scan) -> None:
 # pyulog, and the columns out of its arrays
 
 
+def _clear_flags(buf: bytes) -> bytes | None:
+    """The bytes with the flag-bits message's unknown incompatible flags cleared (all but
+    "data appended"), or None if there is no such message or nothing to clear."""
+    at = _HEADER
+    if len(buf) < at + 3 + 16 or buf[at + 2] != _T_FLAG:
+        return None
+    incompat = at + 3 + 8
+    flags = bytes([buf[incompat] & 0x01]) + bytes(7)
+    if buf[incompat : incompat + 8] == flags:
+        return None
+    return buf[:incompat] + flags + buf[incompat + 8 :]
+
+
 def _pyulog(buf: bytes, notes: list[str], damage: Counter[str]) -> ULog | None:
     """pyulog over the bytes, its prints kept out of the caller's stdout; None (and a
-    note) if it cannot read the file at all."""
+    note) if it cannot read the file at all.
+
+    pyulog refuses a file with an incompatible flag it does not know. A flipped bit does
+    that as well as a format extension, so the read is tried once more without them.
+    """
     printed = io.StringIO()
     try:
         with contextlib.redirect_stdout(printed):
-            ulog = ULog(io.BytesIO(buf), message_name_filter_list=list(TOPICS))
+            try:
+                ulog = ULog(io.BytesIO(buf), message_name_filter_list=list(TOPICS))
+            except ULogIncompatibleFlagException:
+                cleared = _clear_flags(buf)
+                if cleared is None:
+                    raise
+                damage["unknown incompatible flag"] += 1
+                notes.append("unknown incompatible flags cleared to read on")
+                ulog = ULog(io.BytesIO(cleared), message_name_filter_list=list(TOPICS))
     except Exception as exc:  # pyulog raises on what it cannot parse at all
         damage["unreadable (pyulog)"] += 1
         notes.append(f"pyulog could not read the file: {type(exc).__name__}: {exc}")
@@ -559,15 +585,15 @@ def _vehicle(ulog: ULog | None, status: dict[str, NDArray[Any]] | None) -> Vehic
         vtype = 1 if rw else 2  # PX4 < v1.10
     is_vtol = bool(status is not None and "is_vtol" in status and np.any(status["is_vtol"]))
     detail = []
-    kind = "unknown"
+    kind = None
     if mav_type is not None:
-        k, name = MAV_TYPE_VEHICLE.get(int(mav_type), ("unknown", "?"))
-        detail.append(f"MAV_TYPE={int(mav_type)} ({name})")
-        kind = k
+        known = MAV_TYPE_VEHICLE.get(int(mav_type))
+        detail.append(f"MAV_TYPE={int(mav_type)}" + (f" ({known[1]})" if known else ""))
+        kind = known[0] if known else None
     if vtype is not None:
         detail.append(f"vehicle_type={vtype}")
-        if kind == "unknown" and mav_type is None:
-            kind = STATUS_VEHICLE_TYPE.get(vtype, "unknown")
+        if kind is None:  # no MAV_TYPE, or one not in the table: vehicle_status's word
+            kind = STATUS_VEHICLE_TYPE.get(vtype)
     if status is not None and "is_vtol" in status:
         detail.append(f"is_vtol={int(is_vtol)}")
     if is_vtol:
@@ -578,7 +604,9 @@ def _vehicle(ulog: ULog | None, status: dict[str, NDArray[Any]] | None) -> Vehic
     sysid = params.get("MAV_SYS_ID")
     if sysid is None:
         sysid = _first(status, "system_id")
-    return VehicleInfo(autopilot, kind, " ".join(detail), int(sysid) if sysid is not None else None)
+    return VehicleInfo(
+        autopilot, kind or "unknown", " ".join(detail), int(sysid) if sysid is not None else None
+    )
 
 
 def _repair_header(buf: bytes, path: str | Path, damage: Counter[str], notes: list[str]) -> bytes:
