@@ -591,8 +591,9 @@ def test_damage_names(tmp_path: Path, flight: Flight) -> None:
     flags[16 + 3 + 8 + 2] |= 0x10  # an incompatible flag pyulog does not know
     fl = tmp_path / "flags.ulg"
     fl.write_bytes(bytes(flags))
-    log = read_ulog(fl)
-    assert log.damage == {"unknown incompatible flag": 1} and len(log.sessions[0]) == 2000
+    log = read_ulog(fl)  # refused, as the ULog spec says a reader must
+    assert log.damage == {"unreadable (pyulog)": 1} and log.sessions == []
+    assert "incompatible flag" in log.notes[-2]
 
     df = write_dataflash(tmp_path / "a.bin", flight.dataflash())
     data = df.path.read_bytes()
@@ -610,6 +611,27 @@ def test_damage_names(tmp_path: Path, flight: Flight) -> None:
     padded.write_bytes(data + b"\xff" * 200)  # unwritten flash after the last message
     log = read_dataflash(padded)
     assert log.damage == {} and "blank bytes" in log.notes[0]
+
+
+def test_ulog_appended_data(tmp_path: Path, flight: Flight) -> None:
+    """A log cut in a message with data appended after it (as PX4 appends a crash dump,
+    in info messages): the cut is one truncated message, not bad framing."""
+    src = flight.write_ulog(tmp_path / "a.ulg")
+    data = src.path.read_bytes()
+    cut = int(src.starts[len(src.starts) // 2]) + 5
+    key, text = b"char[10] hardfault", b"crash dump"
+    dump = struct.pack("<HB", 1 + len(key) + len(text), ord("I")) + bytes([len(key)]) + key + text
+    b = bytearray(data[:cut] + dump)
+    b[16 + 3 + 8] |= 0x01  # incompat flag: data appended, at appended_offsets[0]
+    b[16 + 3 + 16 : 16 + 3 + 24] = struct.pack("<Q", cut)
+    path = tmp_path / "appended.ulg"
+    path.write_bytes(bytes(b))
+    log = read_ulog(path)
+    assert log.damage == {"truncated message": 1} and log.notes == []
+    u = ULog(str(path))
+    assert u.msg_info_dict["hardfault"] == "crash dump"
+    n = len(u.get_dataset("vehicle_attitude").data["timestamp"])
+    assert [len(s) for s in log.sessions] == [n] and 0 < n < flight.t.size
 
 
 def test_pyulog_failing_is_one_note(

@@ -93,7 +93,9 @@ class Session:
     up-positive. ``sp_thrust`` is the normalised collective thrust (0..1, up). ``armed``
     is held from the latest arming event (False before the first). ``modes`` lists the
     mode in force at ``t_s[0]`` (if known) and then every change within the session.
-    ``sources`` says which topic or message each column group came from.
+    ``sources`` says which topic or message each column group came from, under the keys
+    ``attitude``, ``rates``, ``altitude``, ``attitude_setpoint``, ``thrust_setpoint``,
+    ``rate_setpoint``, ``armed``, ``modes`` (a key is absent when the log has none).
     """
 
     t_s: F64

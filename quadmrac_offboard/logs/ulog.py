@@ -31,7 +31,9 @@ from __future__ import annotations
 
 import contextlib
 import io
+import itertools
 import math
+import struct
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,7 +42,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from pyulog import ULog
-from pyulog.exceptions import ULogIncompatibleFlagException
 
 from quadmrac_offboard.logs.detect import ULOG_MAGIC, detect_bytes, wrong_format
 from quadmrac_offboard.logs.flightlog import (
@@ -210,11 +211,23 @@ def _layout(
             if nested is None:
                 return None
             size = nested[0] * count
-        if fname == "timestamp" and depth == 0:
-            ts = total
+        if fname == "timestamp" and depth == 0 and typ == "uint64_t":
+            ts = total  # the census reads µs timestamps only (uint64_t, as PX4 logs)
         trailing_pad = trailing_pad + size if fname.startswith("_padding") else 0
         total += size
     return total, total - trailing_pad, ts
+
+
+def _segments(buf: bytes, start: int) -> list[int]:
+    """Where the data runs start and end: the file, or, in a log with data appended (a
+    crash dump after a cut, flagged in the flag-bits message), each run up to the next
+    appended offset, where a torn message is the cut, not bad framing."""
+    n = len(buf)
+    if n >= start + 3 + 40 and buf[start + 2] == _T_FLAG and buf[start + 3 + 8] & 0x01:
+        offsets = struct.unpack_from("<3Q", buf, start + 3 + 16)
+        cuts = sorted(o for o in offsets if start < o < n)
+        return [start, *cuts, n]
+    return [start, n]
 
 
 def _scan(buf: bytes, start: int) -> _Scan:
@@ -232,8 +245,8 @@ def _scan(buf: bytes, start: int) -> _Scan:
     data_at: list[int] = []  # offsets of data messages (checked in bulk below)
     add = data_at.append
 
-    def plausible(p: int) -> int:
-        """End of a well-formed message at ``p``, or -1."""
+    def plausible(p: int, n: int) -> int:
+        """End of a well-formed message at ``p`` (within ``n``), or -1."""
         if p + 3 > n:
             return -1
         size = buf[p] | (buf[p + 1] << 8)
@@ -247,59 +260,59 @@ def _scan(buf: bytes, start: int) -> _Scan:
                 return -1
         return end
 
-    pos = start
-    while pos < n:
-        if pos + 3 > n:
-            dmg["truncated message"] += 1
-            break
-        size = buf[pos] | (buf[pos + 1] << 8)
-        typ = buf[pos + 2]
-        end = pos + 3 + size
-        if typ == _T_DATA and size >= 2:  # the bulk of any log: no checks here
-            if end > n:
-                dmg["truncated message"] += 1
-                break
-            add(pos)
-            pos = end
-            continue
-        if size and typ in _KNOWN_TYPES:
-            if end > n:
-                dmg["truncated message"] += 1
-                break
-            body = buf[pos + 3 : end]
-            if typ == _T_FORMAT:
-                text = body.decode("ascii", "replace")
-                name, _, rest = text.partition(":")
-                parsed = _fields(rest)
-                if parsed is not None and name:
-                    formats[name] = parsed
-                else:
-                    dmg["corrupt format message"] += 1
-            elif typ == _T_ADD and size >= 4:
-                msg_id = body[1] | (body[2] << 8)
-                name = body[3:].decode("ascii", "replace")
-                lay = _layout(name, formats)
-                if lay is None:
-                    dmg["subscription without format"] += 1
-                    lay = (-1, -1, -1)
-                # PX4 leaves the trailing padding out of each record, and pyulog takes a
-                # record with it for a corrupt one: only the unpadded size is counted good
-                scan.subs[msg_id] = _Sub(name, body[0], lay[1], lay[1], lay[2])
-            elif typ == _T_DROPOUT and size == 2:
-                dmg["logger dropout"] += 1
-                scan.dropout_ms += body[0] | (body[1] << 8)
-            pos = end
-            continue
-        # not a message: skip to where two well-formed ones follow each other
-        skip_from = pos
-        pos += 1
+    for pos, n in itertools.pairwise(_segments(buf, start)):
         while pos < n:
-            e = plausible(pos)
-            if e >= 0 and (e == n or plausible(e) >= 0):
+            if pos + 3 > n:
+                dmg["truncated message"] += 1
                 break
+            size = buf[pos] | (buf[pos + 1] << 8)
+            typ = buf[pos + 2]
+            end = pos + 3 + size
+            if typ == _T_DATA and size >= 2:  # the bulk of any log: no checks here
+                if end > n:
+                    dmg["truncated message"] += 1
+                    break
+                add(pos)
+                pos = end
+                continue
+            if size and typ in _KNOWN_TYPES:
+                if end > n:
+                    dmg["truncated message"] += 1
+                    break
+                body = buf[pos + 3 : end]
+                if typ == _T_FORMAT:
+                    text = body.decode("ascii", "replace")
+                    name, _, rest = text.partition(":")
+                    parsed = _fields(rest)
+                    if parsed is not None and name:
+                        formats[name] = parsed
+                    else:
+                        dmg["corrupt format message"] += 1
+                elif typ == _T_ADD and size >= 4:
+                    msg_id = body[1] | (body[2] << 8)
+                    name = body[3:].decode("ascii", "replace")
+                    lay = _layout(name, formats)
+                    if lay is None:
+                        dmg["subscription without format"] += 1
+                        lay = (-1, -1, -1)
+                    # PX4 leaves the trailing padding out of each record, and pyulog takes
+                    # a record with it for a corrupt one: only the unpadded size is good
+                    scan.subs[msg_id] = _Sub(name, body[0], lay[1], lay[1], lay[2])
+                elif typ == _T_DROPOUT and size == 2:
+                    dmg["logger dropout"] += 1
+                    scan.dropout_ms += body[0] | (body[1] << 8)
+                pos = end
+                continue
+            # not a message: skip to where two well-formed ones follow each other
+            skip_from = pos
             pos += 1
-        dmg["bad framing"] += 1
-        dmg["skipped bytes"] += pos - skip_from
+            while pos < n:
+                e = plausible(pos, n)
+                if e >= 0 and (e == n or plausible(e, n) >= 0):
+                    break
+                pos += 1
+            dmg["bad framing"] += 1
+            dmg["skipped bytes"] += pos - skip_from
     _census(buf, np.asarray(data_at, dtype=np.int64), scan)
     return scan
 
@@ -349,38 +362,17 @@ def _census(buf: bytes, at: NDArray[np.int64], scan: _Scan) -> None:
 # pyulog, and the columns out of its arrays
 
 
-def _clear_flags(buf: bytes) -> bytes | None:
-    """The bytes with the flag-bits message's unknown incompatible flags cleared (all but
-    "data appended"), or None if there is no such message or nothing to clear."""
-    at = _HEADER
-    if len(buf) < at + 3 + 16 or buf[at + 2] != _T_FLAG:
-        return None
-    incompat = at + 3 + 8
-    flags = bytes([buf[incompat] & 0x01]) + bytes(7)
-    if buf[incompat : incompat + 8] == flags:
-        return None
-    return buf[:incompat] + flags + buf[incompat + 8 :]
-
-
 def _pyulog(buf: bytes, notes: list[str], damage: Counter[str]) -> ULog | None:
     """pyulog over the bytes, its prints kept out of the caller's stdout; None (and a
     note) if it cannot read the file at all.
 
-    pyulog refuses a file with an incompatible flag it does not know. A flipped bit does
-    that as well as a format extension, so the read is tried once more without them.
+    That includes a file with an incompatible flag pyulog does not know: the ULog spec
+    says a reader must refuse it (it may be a format change, not only a flipped bit).
     """
     printed = io.StringIO()
     try:
         with contextlib.redirect_stdout(printed):
-            try:
-                ulog = ULog(io.BytesIO(buf), message_name_filter_list=list(TOPICS))
-            except ULogIncompatibleFlagException:
-                cleared = _clear_flags(buf)
-                if cleared is None:
-                    raise
-                damage["unknown incompatible flag"] += 1
-                notes.append("unknown incompatible flags cleared to read on")
-                ulog = ULog(io.BytesIO(cleared), message_name_filter_list=list(TOPICS))
+            ulog = ULog(io.BytesIO(buf), message_name_filter_list=list(TOPICS))
     except Exception as exc:  # pyulog raises on what it cannot parse at all
         damage["unreadable (pyulog)"] += 1
         notes.append(f"pyulog could not read the file: {type(exc).__name__}: {exc}")
