@@ -650,6 +650,38 @@ def test_pyulog_failing_is_one_note(
     assert "vehicle_attitude" in log.topics  # the framing pass still took the census
 
 
+def test_pymavlink_failing_keeps_what_was_read(
+    tmp_path: Path, flight: Flight, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import quadmrac_offboard.logs.dataflash as df_mod
+
+    path = write_dataflash(tmp_path / "a.bin", flight.dataflash()).path
+    real = df_mod._IndexedReader.recv_match
+    calls = [0]
+
+    def fail_later(self: Any, *args: Any, **kwargs: Any) -> Any:
+        calls[0] += 1
+        if calls[0] > 1000:
+            raise struct.error("unpack requires a buffer of 33 bytes")
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(df_mod._IndexedReader, "recv_match", fail_later)
+    log = read_dataflash(path)
+    assert log.damage == {"unreadable message (pymavlink)": 1}
+    assert "pymavlink stopped at offset" in log.notes[0]
+    assert 0 < len(log.sessions[0]) < flight.t.size  # what came before the failure
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise ValueError("mmap length is greater than file size")
+
+    monkeypatch.setattr(df_mod, "_IndexedReader", refuse)
+    log = read_dataflash(path)
+    assert log.sessions == [] and log.damage == {"unreadable (pymavlink)": 1}
+    assert log.notes == [
+        "pymavlink could not read the file: ValueError: mmap length is greater than file size"
+    ]
+
+
 # ---------------------------------------------------------------------------------------
 # formats by their bytes
 

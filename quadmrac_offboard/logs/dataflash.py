@@ -308,8 +308,19 @@ _FIELDS = {
 }
 
 
-def _read_messages(reader: _IndexedReader) -> _Read:
+def _read_messages(reader: _IndexedReader, damage: Counter[str], notes: list[str]) -> _Read:
+    """The messages the columns come from, in file order; if pymavlink fails on one,
+    what was read before it (the failure counted and noted)."""
     out = _Read()
+    try:
+        _read_into(reader, out)
+    except Exception as exc:  # a damaged message DFReader did not expect
+        damage["unreadable message (pymavlink)"] += 1
+        notes.append(f"pymavlink stopped at offset {reader.offset}: {type(exc).__name__}: {exc}")
+    return out
+
+
+def _read_into(reader: _IndexedReader, out: _Read) -> None:
     wanted = {t for t in MESSAGES if t in reader.name_to_id}
     while (m := reader.recv_match(type=wanted, strict=True)) is not None:
         typ = m.get_type()
@@ -342,7 +353,6 @@ def _read_messages(reader: _IndexedReader) -> _Read:
         elif typ == "VER" and out.build is None:
             bu = _num(m, "BU")
             out.build = int(bu) if math.isfinite(bu) else None
-    return out
 
 
 def _firmware(r: _Read) -> tuple[str | None, str]:
@@ -496,13 +506,18 @@ def read_dataflash(path: str | Path, gap_s: float = 1.0) -> FlightLog:
             str(p), "dataflash", VehicleInfo("unknown", "unknown", "", None), [], {}, damage, notes
         )
     printed = io.StringIO()
-    with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed):
-        reader = _IndexedReader(str(p), scan.offsets)
-        try:
-            r = _read_messages(reader)
-            topics = _census(buf, reader)
-        finally:
-            reader.close()
+    try:
+        with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed):
+            reader = _IndexedReader(str(p), scan.offsets)
+            try:
+                r = _read_messages(reader, damage, notes)
+                topics = _census(buf, reader)
+            finally:
+                reader.close()
+    except Exception as exc:  # DFReader could not even index its formats
+        damage["unreadable (pymavlink)"] += 1
+        notes.append(f"pymavlink could not read the file: {type(exc).__name__}: {exc}")
+        return finish(str(p), "dataflash", _vehicle(_Read())[0], [], {}, damage, notes)
     for name in reader.bad_formats:
         damage["bad FMT"] += 1
         notes.append(f"FMT of {name} does not match its length: its messages are skipped")
