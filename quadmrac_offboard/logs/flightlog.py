@@ -237,11 +237,16 @@ def _plausible(stream: Stream, damage: Counter[str]) -> Stream:
     return Stream(stream.source, stream.t_s, cols)
 
 
+def _epoch_slice(src: _Clean, epoch: int) -> slice:
+    """The samples of one clock epoch: a contiguous run, epochs only ever count up."""
+    lo, hi = np.searchsorted(src.epoch, [epoch, epoch + 1])
+    return slice(int(lo), int(hi))
+
+
 def _hold(src: _Clean, epoch: int, t_q: F64) -> dict[str, F64]:
     """Zero-order hold of ``src``'s columns at ``t_q``, from samples of one clock epoch."""
-    sel = src.epoch == epoch
-    t = src.t[sel]
-    idx = np.searchsorted(t, t_q, side="right") - 1
+    sel = _epoch_slice(src, epoch)
+    idx = np.searchsorted(src.t[sel], t_q, side="right") - 1
     have = idx >= 0
     out: dict[str, F64] = {}
     for k, v in src.cols.items():
@@ -255,7 +260,7 @@ def _mode_events(
     src: _Clean, epoch: int, t0: float, t1: float, name: Callable[[int], str]
 ) -> list[tuple[float, str]]:
     """The mode in force at ``t0`` (if any) and each change in (t0, t1]."""
-    sel = src.epoch == epoch
+    sel = _epoch_slice(src, epoch)
     t, code = src.t[sel], src.cols["mode"][sel]
     ok = np.isfinite(code)
     t, code = t[ok], code[ok]
