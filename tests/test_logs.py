@@ -607,6 +607,14 @@ def test_damage_names(tmp_path: Path, flight: Flight) -> None:
     zd.write_bytes(bytes(z))
     d = read_dataflash(zd).damage
     assert d["bad framing"] == 1 and 1000 <= d["skipped bytes"] < 1100
+    # a head of a type no FMT defined: DFReader's own indexers stop there for good
+    u = bytearray(data)
+    u[mid + 2] = 0xFE
+    ud = tmp_path / "undefined.bin"
+    ud.write_bytes(bytes(u))
+    log = read_dataflash(ud)
+    assert log.damage["unknown message type"] == 1 and log.damage["bad framing"] == 1
+    assert len(log.sessions[0]) >= flight.t.size - 1  # one message lost, not half the file
     padded = tmp_path / "padded.bin"
     padded.write_bytes(data + b"\xff" * 200)  # unwritten flash after the last message
     log = read_dataflash(padded)
