@@ -47,6 +47,7 @@ from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.kinematics import quaternion_to_euler
+from quadmrac_offboard.common.links import LinkSpec
 from quadmrac_offboard.control.build import axis_bounds, controller_for
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, N_MEAS, S_THETA, U_TX
@@ -410,17 +411,38 @@ def run_replay(
 
 
 # ---------------------------------------------------------------- --stream
+def _sink(spec: LinkSpec) -> tuple[Callable[[bytes], Any], Callable[[], None]]:
+    """(send, close) writing raw frames to a link: a UDP address, a TCP server, a serial
+    port (blocking writes: --stream paces itself with sleeps)."""
+    if spec.kind == "udpout":
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        addr = (spec.host, spec.port)
+        return (lambda d: s.sendto(d, addr)), s.close
+    if spec.kind == "tcp":
+        c = socket.create_connection((spec.host, spec.port), timeout=10)
+        return c.sendall, c.close
+    if spec.kind == "serial":
+        import serial
+
+        port = serial.Serial(spec.device, spec.baud)
+        return port.write, port.close
+    raise QuadmracError(
+        f"--connect {spec.text}: --stream sends, so use udpout:HOST:PORT, tcp:HOST:PORT or a "
+        f"serial port, not {spec.kind}"
+    )
+
+
 def stream(
     path: str,
-    target: tuple[str, int],
+    target: LinkSpec | tuple[str, int],
     speed: float,
     sysid: int | None,
     quiet: bool,
     sock: socket.socket | None = None,
 ) -> dict[str, Any]:
-    """Re-send the recorded vehicle's frames (its autopilot component's) to ``target`` with
-    their original spacing divided by ``speed``; a timestamp that goes backwards is sent at
-    once, without waiting."""
+    """Re-send the recorded vehicle's frames (its autopilot component's) to ``target`` (a
+    link, or a UDP address) with their original spacing divided by ``speed``; a timestamp
+    that goes backwards is sent at once, without waiting."""
     if not speed > 0:
         raise QuadmracError(f"--speed must be > 0, got {speed}")
     buf, recs, report = read_tlog(path)
@@ -428,11 +450,24 @@ def stream(
     if vehicle is None:
         raise QuadmracError(f"{path}: no ATTITUDE in the log; no vehicle to stream")
     vs = vehicle[0]
+    spec = (
+        target
+        if isinstance(target, LinkSpec)
+        else LinkSpec("udpout", target[0], target[1], text=f"udpout:{target[0]}:{target[1]}")
+    )
     # The autopilot component only: an onboard computer often shares the vehicle's system
     # id (PX4's companion convention), and its setpoints are not the vehicle's to send.
     mine = [r for r in recs if (r.sysid, r.compid) == vehicle]
-    own = sock is None
-    s = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    send: Callable[[bytes], Any]
+    close: Callable[[], None]
+    if sock is not None:
+        addr = (spec.host, spec.port)
+        send, close = (lambda d: sock.sendto(d, addr)), (lambda: None)  # the caller's socket
+    else:
+        try:
+            send, close = _sink(spec)
+        except OSError as exc:
+            raise QuadmracError(f"--connect {spec.text}: {exc.strerror or exc}") from None
     sent = 0
     start = time.perf_counter()
     t_first = mine[0].t_us if mine else 0
@@ -448,15 +483,15 @@ def stream(
                 time.sleep(delay)
             else:
                 late = max(late, -delay)
-            s.sendto(buf[r.start : r.end], target)
+            send(buf[r.start : r.end])
             sent += 1
     finally:
-        if own:
-            s.close()
+        close()
     wall = time.perf_counter() - start
     doc = {
         "file": path,
         "vehicle": vs,
+        "to": str(spec),
         "frames_sent": sent,
         "log_span_s": (t_log - t_first) / 1e6,
         "wall_s": wall,
@@ -466,7 +501,7 @@ def stream(
     }
     if not quiet:
         print(
-            f"streamed {sent} frames of system {vs} to {target[0]}:{target[1]}: "
+            f"streamed {sent} frames of system {vs} to {spec}: "
             f"{doc['log_span_s']:.1f} s of log in {wall:.1f} s (x{speed:g})"
         )
     return doc

@@ -55,7 +55,7 @@ def test_demo_agrees_with_batch_and_is_deterministic(tmp_path: Path) -> None:
         "trace.csv",
     ):
         assert (a / f).stat().st_size > 0, f
-    kinds = [e["kind"] for e in s["vehicle"]["events"]]
+    kinds = [e["kind"] for e in s["vehicle_report"]["events"]]
     assert "armed" in kinds and "offboard_lost" not in kinds
 
     assert main(["demo", "--out", str(b), "--duration", "6", "--quiet", "--no-compare"]) == 0
@@ -94,7 +94,7 @@ def test_demo_on_jsbsim_f450_stays_bounded(tmp_path: Path) -> None:
         a = s["axes"][ax]
         assert a["e_sup"] < 0.6 and abs(a["theta_hat_final"]) < 10.0, (ax, a)
     assert abs(s["altitude"]["final_m"] - 1.0) < 0.5
-    assert not s["vehicle"]["rejected"], s["vehicle"]["rejected"]
+    assert not s["vehicle_report"]["rejected"], s["vehicle_report"]["rejected"]
 
 
 def test_demo_in_real_time(tmp_path: Path) -> None:

@@ -123,4 +123,4 @@ def test_demo_with_a_fault_profile(tmp_path: Path) -> None:
     assert s["clock"] == "realtime" and "agreement" not in s
     lf = s["link"]["faults"]
     assert lf["send"]["lost_random"] > 0 and lf["recv"]["lost_random"] > 0
-    assert s["vehicle"]["vehicle_faults"]["sensor_samples_faulted"]["bias"] > 500
+    assert s["vehicle_report"]["vehicle_faults"]["sensor_samples_faulted"]["bias"] > 500

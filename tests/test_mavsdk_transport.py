@@ -49,6 +49,16 @@ def test_mavsdk_transport_flies_the_rates_output(tmp_path: Path) -> None:
 
 
 def test_mavsdk_transport_refuses_the_actuator_output(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = main(["fly", "--transport", "mavsdk", "--connect", "udpin:127.0.0.1:14599", "--quiet"])
+    rc = main(
+        [
+            "fly",
+            "--transport",
+            "mavsdk",
+            "--output",
+            "actuator",
+            "--connect",
+            "udpin:127.0.0.1:14599",
+        ]
+    )
     assert rc == 2
     assert "use --output rates" in capsys.readouterr().err

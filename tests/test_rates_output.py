@@ -68,5 +68,5 @@ def test_rates_output_flies_the_simulated_px4_rate_loop(tmp_path: Path) -> None:
     for ax in ("roll", "pitch", "yaw"):
         a = s["axes"][ax]
         assert a["e_rms"] < 0.01 and a["e_sup"] < 0.08, (ax, a)
-    handled = s["vehicle"]["rejected"]
+    handled = s["vehicle_report"]["rejected"]
     assert not handled, handled

@@ -94,10 +94,11 @@ def test_a_whole_flight_in_order(cfg: ExperimentConfig) -> None:
     s = lp.s
     assert s.phase == Phase.DONE, s.error
     types = lp.sent_types()
-    # Rates first, then setpoints streamed for prestream_s before OFFBOARD, then arming.
+    # Who it is (AUTOPILOT_VERSION), rates, then setpoints streamed for prestream_s before
+    # OFFBOARD, then arming.
     cmds = [(i, m.command) for i, m in enumerate(lp.sent) if m.get_type() == "COMMAND_LONG"]
     order = [c for _, c in cmds]
-    assert order[:2] == [511, 511] and 176 in order and 400 in order
+    assert order[:3] == [512, 511, 511] and 176 in order and 400 in order
     i_mode = next(i for i, c in cmds if c == 176)
     i_arm = next(i for i, c in cmds if c == 400)
     streamed = types[:i_mode].count("SET_ACTUATOR_CONTROL_TARGET")
@@ -108,7 +109,8 @@ def test_a_whole_flight_in_order(cfg: ExperimentConfig) -> None:
     hb = types.count("HEARTBEAT")
     assert abs(hb - lp.wall) <= 2, (hb, lp.wall)
     kinds = [e["kind"] for e in s.events]
-    assert kinds[:3] == ["vehicle", "offboard", "armed"] and "flight_end" in kinds
+    assert kinds[:4] == ["vehicle", "identified", "offboard", "armed"] and "flight_end" in kinds
+    assert s.summary()["hand_over"]["confirmed"] == "AUTO.LAND"
     # Never a NaN or an out-of-range value on the wire.
     for m in lp.sent:
         if m.get_type() == "SET_ACTUATOR_CONTROL_TARGET":

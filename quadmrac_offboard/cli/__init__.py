@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
     s.add_argument("--backend", default="paper", choices=("paper", "jsbsim"))
-    s.add_argument("--config", default=None, help="experiment TOML (default: paper.toml)")
+    s.add_argument("--config", default=None, help="vehicle TOML or bundled name (default: px4)")
     s.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
     s.add_argument(
         "--truth", default=None, help="write the plant's true state at each ATTITUDE (CSV) here"
@@ -116,11 +116,17 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument(
         "--connect",
         default="udpin:0.0.0.0:14540",
-        help="where the vehicle is: udpin:HOST:PORT, udpout:HOST:PORT (or MAVSDK's udpin://...)",
+        help="where the vehicle is: udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
+        "tcpin:HOST:PORT, /dev/ttyX[,BAUD], or MAVSDK's udpin://, udp://:PORT, tcp://, serial://",
     )
-    f.add_argument("--output", default=None, choices=("actuator", "rates", "attitude"))
+    f.add_argument(
+        "--output",
+        default=None,
+        choices=("auto", "actuator", "rates", "attitude"),
+        help="setpoints (default auto: rates on PX4 >= 1.14, from its AUTOPILOT_VERSION)",
+    )
     f.add_argument("--transport", default="pymavlink", choices=("pymavlink", "mavsdk"))
-    f.add_argument("--config", default=None, help="experiment TOML (default: paper.toml)")
+    f.add_argument("--config", default=None, help="controller TOML or bundled name (default: px4)")
     f.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
     f.add_argument("--duration", type=seconds, default=None, help="flight seconds")
     f.add_argument("--summary", default=None, help="write summary.json here")

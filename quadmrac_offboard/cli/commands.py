@@ -58,6 +58,26 @@ def _hostport(text: str, flag: str) -> tuple[str, int]:
     return checks.resolvable(host, flag), port
 
 
+def _udp_addr(text: str, flag: str) -> tuple[str, int]:
+    """A UDP address as HOST:PORT or as a UDP connection string of either style
+    (udpin:HOST:PORT, udp://:PORT...): the proxy relays datagrams, so UDP only."""
+    if ":" in text and text.split(":", 1)[0].lower() in (
+        "udp",
+        "udpin",
+        "udpout",
+        "tcp",
+        "tcpin",
+        "serial",
+    ):
+        spec = _link(text, flag)
+        if spec.kind not in ("udpin", "udpout"):
+            raise checks.UsageError(
+                f"{flag} {text}: the proxy relays UDP datagrams, not {spec.kind}"
+            )
+        return spec.host, spec.port
+    return _hostport(text, flag)
+
+
 def _link(text: str, flag: str) -> Any:
     from quadmrac_offboard.common.links import parse_link
 
@@ -165,7 +185,7 @@ def sim(args: argparse.Namespace) -> int:
     checks.output_file(args.truth, "--truth")
     bind = _hostport(args.bind, "--bind")
     remote = None if args.remote == "none" else _hostport(args.remote, "--remote")
-    cfg = load_config(_config_path(args.config, "paper.toml"))
+    cfg = load_config(_config_path(args.config, "px4.toml"))
     profile = _profile(args)
     if profile is not None and profile.has_link_faults:
         LOG.warning(
@@ -237,11 +257,11 @@ def faults(args: argparse.Namespace) -> int:
         profile = dataclasses.replace(profile, seed=args.seed)
     proxy = FaultProxy(
         profile,
-        vehicle_side=_hostport(args.listen, "--listen"),
-        controller=_hostport(args.controller, "--controller"),
-        vehicle=_hostport(args.vehicle, "--vehicle") if args.vehicle else None,
+        vehicle_side=_udp_addr(args.listen, "--listen"),
+        controller=_udp_addr(args.controller, "--controller"),
+        vehicle=_udp_addr(args.vehicle, "--vehicle") if args.vehicle else None,
         controller_side=(
-            _hostport(args.controller_side, "--controller-side")
+            _udp_addr(args.controller_side, "--controller-side")
             if args.controller_side
             else ("127.0.0.1", 0)
         ),
@@ -288,7 +308,7 @@ def fly(args: argparse.Namespace) -> int:
     overrides: dict[str, object] = {}
     if args.output:
         overrides["offboard"] = {"output": args.output}
-    cfg = load_config(_config_path(args.config, "paper.toml"), overrides or None)
+    cfg = load_config(_config_path(args.config, "px4.toml"), overrides or None)
     profile = _profile(args)
     app_cls: Any = FlyApp
     extra: dict[str, Any] = {}
@@ -323,13 +343,19 @@ def fly(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise checks.UsageError(str(exc)) from None
     try:
-        doc = asyncio.run(app.run())
+        doc = asyncio.run(app.run(handle_signals=True))
     except OSError as exc:
         raise QuadmracError(f"--connect {args.connect}: {exc.strerror or exc}") from None
     if summary is not None:
         write_summary(doc, summary)
     if trace is not None:
         app.write_trace(trace)
+    if doc["interrupted"]:
+        what = doc["hand_over"]["confirmed"] if doc.get("hand_over") else None
+        LOG.warning("interrupted%s", f" (vehicle in {what})" if what else "")
+        if doc["error"]:
+            LOG.error("%s", doc["error"])
+        return 130
     if doc["error"]:
         LOG.error("%s", doc["error"])
         return 1
@@ -345,11 +371,12 @@ def replay(args: argparse.Namespace) -> int:
         if not args.connect:
             raise checks.UsageError("--stream needs --connect udpout:HOST:PORT")
         spec = _link(args.connect, "--connect")
-        if spec.kind != "udpout":
+        if spec.kind not in ("udpout", "tcp", "serial"):
             raise checks.UsageError(
-                f"--connect: --stream sends, so use udpout:HOST:PORT, not {spec.kind}"
+                f"--connect: --stream sends, so use udpout:HOST:PORT, tcp:HOST:PORT or a "
+                f"serial port, not {spec.kind}"
             )
-        stream(str(path), (spec.host, spec.port), args.speed, args.sysid, args.quiet)
+        stream(str(path), spec, args.speed, args.sysid, args.quiet)
         return 0
     if not args.out:
         raise checks.UsageError("replay needs --out DIR (or --stream --connect URL)")

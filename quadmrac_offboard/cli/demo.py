@@ -5,9 +5,11 @@ configuration and seed."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -106,6 +108,27 @@ def merge_truth(trace_path: Path, truth_path: Path) -> int:
     return n
 
 
+def _wait_for_controller(fly: subprocess.Popen[bytes]) -> bool:
+    """Wait for the controller (a process of its own session: the terminal's Ctrl-C
+    reaches only us). Each Ctrl-C or SIGTERM is passed on as one SIGINT: the first makes
+    it land the vehicle and write what it flew, a second makes it exit at once. True if
+    interrupted."""
+    hits: list[int] = []
+
+    def forward(signum: int, _frame: object) -> None:
+        hits.append(signum)
+        with contextlib.suppress(ProcessLookupError):
+            fly.send_signal(signal.SIGINT)
+
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        fly.wait()
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return bool(hits)
+
+
 def run_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -170,9 +193,19 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     LOG.info("vehicle (%s plant, %s clock) and controller on 127.0.0.1", args.backend, clock)
     t0 = time.perf_counter()
-    sim = subprocess.Popen(sim_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # The vehicle in a session of its own: a Ctrl-C at the terminal reaches the controller
+    # (which lands the vehicle and writes what it flew), not the vehicle it is landing.
+    sim = subprocess.Popen(
+        sim_cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    interrupted = False
     try:
-        fly = subprocess.run(fly_cmd, check=False)
+        fly = subprocess.Popen(fly_cmd, start_new_session=True)
+        interrupted = _wait_for_controller(fly)
     finally:
         sim.terminate()
         try:
@@ -198,7 +231,7 @@ def run_demo(args: argparse.Namespace) -> int:
             e for e in rep.get("events", []) if e["kind"] == "offboard_lost"
         ]
         keys = ("rx_frames", "tx_frames", "rejected", "events", "failsafes", "vehicle_faults")
-        summary["vehicle"] = {k: rep.get(k) for k in keys}
+        summary["vehicle_report"] = {k: rep.get(k) for k in keys}
     summary["truth_rows"] = merge_truth(trace_path, truth_path)
     # The batch simulation is of the paper's plant: only that backend has a twin to agree with.
     comparable = (
@@ -217,6 +250,9 @@ def run_demo(args: argparse.Namespace) -> int:
             f"{100 * summary['agreement']['max_rel_diff']:.3f} %"
         )
     LOG.info("wrote %s, %d plots, tlogs in %s (%.1f s wall)", summary_path, len(figs), out, wall)
+    if interrupted or summary.get("interrupted"):
+        LOG.warning("interrupted: the outputs hold the flight up to the interruption")
+        return 130
     if summary.get("error"):
         LOG.error("controller: %s", summary["error"])
         return 1

@@ -270,7 +270,12 @@ class OffboardConfig:
     sysid: int = param(1, doc="our MAVLink system id (PX4 companion convention)", ge=1, le=255)
     compid: int = param(191, doc="our component id (MAV_COMP_ID_ONBOARD_COMPUTER)", ge=1, le=255)
     target_sysid: int = param(0, doc="vehicle to fly (0: the first autopilot heard)", ge=0, le=255)
-    output: Literal["actuator", "rates", "attitude"] = param("actuator", doc="setpoint kind")
+    output: Literal["auto", "actuator", "rates", "attitude"] = param(
+        "auto",
+        doc="setpoint kind: actuator (SET_ACTUATOR_CONTROL_TARGET: PX4 <= 1.13 and this "
+        "project's simulator), rates or attitude (SET_ATTITUDE_TARGET); auto: from the "
+        "vehicle's AUTOPILOT_VERSION, rates on PX4 >= 1.14",
+    )
     rate_loop_tau_s: tuple[float, ...] = param(
         (0.05, 0.05, 0.1),
         unit="s",
@@ -312,7 +317,38 @@ class OffboardConfig:
     prestream_s: float = param(1.2, unit="s", doc="setpoints streamed before OFFBOARD", ge=0)
     command_timeout_s: float = param(1.0, unit="s", doc="wait for a COMMAND_ACK", gt=0)
     command_retries: int = param(3, doc="tries per command", ge=1)
-    land_at_end: bool = param(True, doc="switch to LAND when the flight ends (else hand back)")
+    land_at_end: bool = param(
+        True,
+        doc="switch to LAND when the flight ends; else hand back: POSCTL, then HOLD, then "
+        "LAND if the vehicle refuses each (the controller flies until one is confirmed)",
+    )
+    interrupt_action: Literal["land", "hold"] = param(
+        "land", doc="what Ctrl-C or SIGTERM asks of the vehicle before fly exits"
+    )
+    interrupt_wait_s: float = param(
+        5.0,
+        unit="s",
+        doc="longest wait, after Ctrl-C or SIGTERM, for the vehicle to confirm that action",
+        gt=0,
+    )
+    min_rate_hz: float = param(
+        50.0,
+        unit="Hz",
+        doc="refuse to fly when the attitude telemetry measured before OFFBOARD is slower",
+        ge=0,
+    )
+    rate_tolerance: float = param(
+        0.1,
+        doc="warn once when the measured telemetry rate differs from the requested one by "
+        "more than this fraction",
+        gt=0,
+    )
+    identify_timeout_s: float = param(
+        3.0,
+        unit="s",
+        doc="wait this long for the vehicle's AUTOPILOT_VERSION (asked for once a second)",
+        gt=0,
+    )
     diagnostics_hz: float = param(10.0, unit="Hz", doc="NAMED_VALUE_FLOAT/DEBUG rate", ge=0)
 
 

@@ -207,9 +207,12 @@ def build_controller(
 def controller_for(cfg: ExperimentConfig, output: str | None = None) -> ControllerVectors:
     """The controller a config describes, for ``output`` (default ``cfg.offboard.output``):
     the rates output designs each axis against the autopilot's closed rate loop, the
-    torque and attitude outputs against the paper's model. The flight, replay and the
-    batch simulator all build their controller here."""
+    torque and attitude outputs against the paper's model (``auto`` is the rates output,
+    what a PX4 >= 1.14 gets). The flight, replay and the batch simulator all build their
+    controller here."""
     out = cfg.offboard.output if output is None else output
+    if out == "auto":
+        out = "rates"
     if out not in BUILT_OUTPUTS:
         raise ValueError(f"output {out!r}: expected one of {list(BUILT_OUTPUTS)}")
     rates = out in RATE_OUTPUTS

@@ -1,4 +1,5 @@
-"""``quadmrac fly``: the session over a real UDP socket (pymavlink's dialect for the bytes).
+"""``quadmrac fly``: the session over a real link (UDP, TCP or a serial port:
+common/transports.py; pymavlink's dialect for the bytes).
 
 Event-driven: every datagram is decoded and handed to the session at once, and what it
 returns is sent before the next datagram is read; one timer, armed at the session's
@@ -12,6 +13,8 @@ import asyncio
 import json
 import logging
 import math
+import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -24,6 +27,7 @@ from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.links import LinkSpec, parse_link
 from quadmrac_offboard.common.tlog import TlogWriter
+from quadmrac_offboard.common.transports import Transport, transport_for
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
@@ -51,9 +55,7 @@ class FlyApp:
     ) -> None:
         self.cfg = cfg
         self.link = parse_link(connect) if isinstance(connect, str) else connect
-        if self.link.kind not in ("udpin", "udpout"):
-            raise ValueError(f"--connect {self.link.text}: {self.link.kind} is not available yet")
-        self.mode, self.addr = self.link.kind, (self.link.host, self.link.port)
+        self.mode = self.link.kind
         self.session = FlightSession(cfg, duration_s)
         self.codec = MavCodec(
             cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
@@ -61,9 +63,18 @@ class FlyApp:
         self.tlog = TlogWriter(tlog) if tlog else None
         self.tlog_path = str(tlog) if tlog else None
         # With a fault profile, the link faults act on this socket (in-process injection).
+        udp = self.link.kind in ("udpin", "udpout")
+        if link_faults is not None and link_faults.has_link_faults and not udp:
+            raise ValueError(
+                f"--faults: in-process link faults act on UDP links, not {self.link.kind}; "
+                "put the proxy (quadmrac faults) in front of it instead"
+            )
         self.endpoint: UdpEndpoint = endpoint_for(link_faults, keep_corrupted=True)
+        self.transport: Transport = transport_for(self.link, self.endpoint if udp else None)
         self.fault_profile = link_faults.name if link_faults is not None else None
-        self.vehicle: Addr | None = self.addr if self.mode == "udpout" else None
+        # The vehicle's address: a UDP peer learnt from its datagrams (udpin) or given
+        # (udpout); a stream has one other end.
+        self.vehicle: Addr | None = None if self.link.listens and udp else ("", 0)
         self.latencies: list[float] = []
         self.rx = 0
         self.tx = 0
@@ -78,12 +89,14 @@ class FlyApp:
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at = math.inf
         self._said = 0  # session events already shown
+        self._interrupted = False
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
             return
+        peer = self.vehicle if self.vehicle != ("", 0) else None
         for m in msgs:
-            self.endpoint.send(self._pack(m), self.vehicle)
+            self.transport.send(self._pack(m), peer)
 
     def _pack(self, m: Any) -> bytes:
         """One outgoing frame, logged and counted."""
@@ -103,10 +116,12 @@ class FlyApp:
         box.clear()
         now = time.monotonic()
         peers = [a for a, seen in self.gcs_peers.items() if now - seen < 10.0 and a != self.vehicle]
+        if not peers:
+            return  # a stream link has no ground station beside the vehicle
         for m in msgs:
             raw = self._pack(m)
             for a in peers:
-                self.endpoint.send(raw, a)
+                self.transport.send(raw, a)
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
         t_in = time.perf_counter()
@@ -116,7 +131,7 @@ class FlyApp:
         for f in self.codec.feed(data, WANTED_MSGIDS):
             self.rx += 1
             out = s.on_frame(f, time.monotonic())
-            if s.target is not None and (f.sysid, f.compid) == s.target:
+            if s.target is not None and (f.sysid, f.compid) == s.target and self.link.listens:
                 self.vehicle = addr  # reply where the vehicle speaks from (it may move)
             self._send(out)
             if out and f.msgid == 30 and s.phase == Phase.FLY:
@@ -124,7 +139,7 @@ class FlyApp:
                 if self._fly_t0 is None:
                     self._fly_t0 = t_in
                 self._fly_t1 = time.perf_counter()
-        if addr != self.vehicle:
+        if addr != self.vehicle and self.mode in ("udpin", "udpout"):
             self.gcs_peers[addr] = time.monotonic()
         self._send_gcs()
         self._after_input()
@@ -144,6 +159,8 @@ class FlyApp:
         while self._said < len(s.events):
             e = s.events[self._said]
             self._said += 1
+            if e["kind"] == "interrupted":
+                continue  # interrupt() has said so
             level = logging.WARNING if e["kind"] in WARN_EVENTS else logging.INFO
             LOG.log(level, "%s", e["text"])
         while s.vehicle_texts:
@@ -197,14 +214,37 @@ class FlyApp:
 
         return loop.call_later(self.wall_timeout_s, give_up)
 
+    def interrupt(self) -> None:
+        """Ctrl-C or SIGTERM: the session asks the vehicle for the configured action; the
+        run ends when it is confirmed, or after offboard.interrupt_wait_s. A second
+        interrupt ends the process at once."""
+        if self._interrupted:
+            print("quadmrac fly: interrupted again: exiting now", file=sys.stderr, flush=True)
+            os._exit(130)
+        self._interrupted = True
+        LOG.warning("interrupted: asking the vehicle to %s", self.cfg.offboard.interrupt_action)
+        self.session.interrupt()
+        self._send(self.session.take_queued())
+        self._after_input()
+
+        def give_up() -> None:
+            if not self.session.finished:
+                self.session.abort(
+                    f"interrupted: the vehicle did not confirm {self.cfg.offboard.interrupt_action}"
+                    f" within {self.cfg.offboard.interrupt_wait_s:g} s"
+                )
+            self._done.set()
+
+        asyncio.get_running_loop().call_later(self.cfg.offboard.interrupt_wait_s, give_up)
+
     def _stop_timers(self, limit: asyncio.TimerHandle) -> None:
         limit.cancel()
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
 
-    async def run(self) -> dict[str, Any]:
-        bind = self.addr if self.mode == "udpin" else ("0.0.0.0", 0)
+    async def run(self, handle_signals: bool = False) -> dict[str, Any]:
+        """Fly; with ``handle_signals``, SIGINT and SIGTERM interrupt the flight (the CLI)."""
         if self.progress:
             from tqdm import tqdm
 
@@ -215,20 +255,26 @@ class FlyApp:
                 file=sys.stderr,
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s {postfix}",
             )
-        await self.endpoint.open(bind, self._on_datagram)
+        await self.transport.open(self._on_datagram)
         self.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
-        if self.mode == "udpin":
+        if self.link.listens:
             LOG.info("waiting for a heartbeat on %s", self.link)
         else:
             LOG.info("calling the vehicle at %s", self.link)
-        if self.mode == "udpout":
             self._send([self.session.heartbeat()])  # a udpout partner waits to hear us
+        loop = asyncio.get_running_loop()
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self.interrupt)
         limit = self._start_timers()
         try:
             await self._done.wait()
         finally:
+            if handle_signals:
+                for sig in (signal.SIGINT, signal.SIGTERM):
+                    loop.remove_signal_handler(sig)
             self._stop_timers(limit)
-            self.endpoint.close()
+            self.transport.close()
             if self.tlog is not None:
                 self.tlog.close()
             if self._bar is not None:

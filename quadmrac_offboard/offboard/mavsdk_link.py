@@ -11,7 +11,9 @@ HEARTBEAT from armed and flight_mode), and turns what the session sends into MAV
 | SET_MESSAGE_INTERVAL LOCAL_POSITION_NED | telemetry.set_rate_position_velocity_ned |
 | SET_ATTITUDE_TARGET, attitude (type_mask 7) | offboard.set_attitude (degrees) |
 | SET_ATTITUDE_TARGET, body rates (type_mask 128) | offboard.set_attitude_rate (degrees/s) |
-| DO_SET_MODE OFFBOARD / AUTO.LAND / POSCTL | offboard.start / action.land / offboard.stop |
+| DO_SET_MODE OFFBOARD / AUTO.LAND / AUTO.LOITER | offboard.start / action.land / action.hold |
+| DO_SET_MODE POSCTL | refused (no MAVSDK call): the hand over asks for HOLD next |
+| REQUEST_MESSAGE AUTOPILOT_VERSION | info.get_version, handed back as AUTOPILOT_VERSION |
 | ARM / DISARM | action.arm / action.disarm |
 
 The actuator output is refused on this transport: MAVSDK 4.1 puts one
@@ -28,6 +30,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import signal
 import time
 from typing import Any
 
@@ -60,13 +63,20 @@ MAV_RESULT_DENIED = mavlink.MAV_RESULT_DENIED
 MAV_RESULT_FAILED = mavlink.MAV_RESULT_FAILED
 
 
+def mavsdk_url(spec: LinkSpec) -> str:
+    """MAVSDK's connection URL for a link (MAVSDK 4 names a TCP client ``tcpout``)."""
+    if spec.kind == "serial":
+        return f"serial://{spec.device}:{spec.baud}"
+    kind = {"udpin": "udpin", "udpout": "udpout", "tcp": "tcpout", "tcpin": "tcpin"}[spec.kind]
+    return f"{kind}://{spec.host}:{spec.port}"
+
+
 class MavsdkFlyApp(FlyApp):
     """FlyApp with MAVSDK underneath instead of our UDP endpoint and codec."""
 
     def __init__(self, cfg: ExperimentConfig, connect: LinkSpec | str, **kw: Any) -> None:
         super().__init__(cfg, connect=connect, **kw)
-        if self.mode != "udpin":
-            raise ValueError("--transport mavsdk: use --connect udpin:HOST:PORT")
+        self.url = mavsdk_url(self.link)
         if cfg.offboard.output == "actuator":
             # Measured with mavsdk 4.1: 250 set_actuator_control calls in 1 s put one
             # SET_ACTUATOR_CONTROL_TARGET on the wire (it re-sends at 20 Hz only once
@@ -199,12 +209,47 @@ class MavsdkFlyApp(FlyApp):
                 self._blocking(cmd, self.offboard.start)
             elif main == 4 and sub == 6:
                 self._blocking(cmd, self.action.land)
-            else:
-                self._blocking(cmd, self.offboard.stop)
+            elif main == 4 and sub == 3:
+                self._blocking(cmd, self.action.hold)
+            else:  # MAVSDK has no call for POSCTL: refused, the hand over asks for HOLD
+                self._ack(cmd, MAV_RESULT_DENIED)
         elif cmd == 400:
             self._blocking(cmd, self.action.arm if m.param1 >= 0.5 else self.action.disarm)
+        elif cmd == 512 and int(m.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._version()
         else:
             self._ack(cmd, MAV_RESULT_DENIED)
+
+    def _version(self) -> None:
+        """The session asks who the vehicle is: MAVSDK's info plugin has read its
+        AUTOPILOT_VERSION; it is handed to the session as that message."""
+        assert self.loop is not None
+        loop = self.loop
+
+        def call() -> Any:
+            try:
+                return self.info.get_version()
+            except Exception:  # not known (yet): the session retries, then goes without
+                return None
+
+        def done(fut: Any) -> None:
+            v = fut.result()
+            if v is None:
+                return
+            sw = (v.flight_sw_major << 24) | (v.flight_sw_minor << 16) | (v.flight_sw_patch << 8)
+            try:  # MAVSDK gives flight_custom_version as the hex of its 8 bytes
+                custom = bytes.fromhex(v.flight_sw_git_hash)[:8]
+            except ValueError:
+                custom = b""
+            self._feed(
+                self.vmav.autopilot_version_encode(
+                    0, sw | 0xFF, 0, 0, 0, custom.ljust(8, b"\0"), bytes(8), bytes(8), 0, 0, 0
+                )
+            )
+
+        loop.run_in_executor(None, call).add_done_callback(
+            lambda f: loop.call_soon_threadsafe(done, f)
+        )
 
     def _blocking(self, cmd: int, fn: Any, *args: Any) -> None:
         """Run a blocking MAVSDK call off the loop; its outcome comes back as an ACK."""
@@ -228,19 +273,22 @@ class MavsdkFlyApp(FlyApp):
         self._feed(self.vmav.command_ack_encode(cmd, result))
 
     # ------------------------------------------------------------------ run
-    async def run(self) -> dict[str, Any]:
+    async def run(self, handle_signals: bool = False) -> dict[str, Any]:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
         from mavsdk.plugins.action import Action
+        from mavsdk.plugins.info import Info
         from mavsdk.plugins.offboard import Attitude, AttitudeRate, Offboard
         from mavsdk.plugins.telemetry import Telemetry
 
         self._attitude_cls, self._attitude_rate_cls = Attitude, AttitudeRate
         self.loop = asyncio.get_running_loop()
         loop = self.loop
-        host, port = self.addr
         conf = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                loop.add_signal_handler(sig, self.interrupt)
         async with Mavsdk(conf) as m:
-            await m.add_any_connection(f"udpin://{host}:{port}")
+            await m.add_any_connection(self.url)
             system = await m.first_autopilot(self.cfg.offboard.connect_timeout_s)
             if system is None:
                 self.session.abort(
@@ -250,6 +298,7 @@ class MavsdkFlyApp(FlyApp):
                 return self.summary()
             raw = system._system
             self.telemetry, self.offboard, self.action = Telemetry(raw), Offboard(raw), Action(raw)
+            self.info = Info(raw)
 
             def on(fn: Any) -> Any:
                 return lambda data, _ud=None: loop.call_soon_threadsafe(fn, data)

@@ -27,10 +27,17 @@ LEVEL_Q = [1.0, 0.0, 0.0, 0.0]
 
 
 class SetpointEncoder:
-    """Setpoints of ``cfg.offboard.output`` for the vehicle ``target`` (sysid, compid)."""
+    """Setpoints of an output kind (default ``cfg.offboard.output``) for the vehicle
+    ``target`` (sysid, compid)."""
 
-    def __init__(self, cfg: ExperimentConfig, mav: Any, target: tuple[int, int]) -> None:
-        self.output = cfg.offboard.output
+    def __init__(
+        self,
+        cfg: ExperimentConfig,
+        mav: Any,
+        target: tuple[int, int],
+        output: str | None = None,
+    ) -> None:
+        self.output = cfg.offboard.output if output is None else output
         self.rate_limit = cfg.offboard.rate_limit_rad_s
         self.torque_max = cfg.vehicle.torque_max
         self.thrust_max = cfg.vehicle.thrust_max_n
