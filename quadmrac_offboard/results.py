@@ -25,6 +25,37 @@ def write_trace_csv(
             w.writerow([f"{v:.9g}" for v in row])
 
 
+class TraceWriter:
+    """A trace written as it is made, in blocks (a flight's memory stays bounded: an hour
+    at 250 Hz would otherwise hold about a gigabyte of rows)."""
+
+    BLOCK = 512
+
+    def __init__(self, path: str | Path, columns: Sequence[str] = TRACE_COLUMNS) -> None:
+        self._fh = Path(path).open("w", newline="")  # noqa: SIM115 - open for the flight
+        self._w = csv.writer(self._fh)
+        self._w.writerow(columns)
+        self._block: list[np.ndarray] = []
+        self.rows = 0
+
+    def append(self, row: np.ndarray) -> None:
+        self._block.append(row)
+        if len(self._block) >= self.BLOCK:
+            self.flush()
+
+    def flush(self) -> None:
+        for row in self._block:
+            self._w.writerow([f"{v:.9g}" for v in row])
+        self.rows += len(self._block)
+        self._block.clear()
+        self._fh.flush()
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self.flush()
+            self._fh.close()
+
+
 def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
     """A trace CSV back as {column: values}."""
     with Path(path).open(newline="") as fh:

@@ -41,6 +41,25 @@ class SimProcess:
             text=True,
         )
 
+    def wait_flying(self, after_s: float = 1.0, timeout_s: float = 60.0) -> None:
+        """Until the vehicle's tlog shows it armed in OFFBOARD, then ``after_s`` more."""
+        import time
+
+        from pymavlink import mavutil
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            assert self.proc.poll() is None, "the vehicle process ended"
+            time.sleep(0.5)
+            if not self.tlog.exists():
+                continue
+            log = mavutil.mavlink_connection(str(self.tlog))
+            while (m := log.recv_match(type="HEARTBEAT")) is not None:
+                if m.get_srcSystem() == 1 and m.custom_mode == 0x60000 and m.base_mode & 128:
+                    time.sleep(after_s)
+                    return
+        raise AssertionError("the flight never started")
+
     def stop(self) -> dict[str, Any]:
         """SIGTERM, wait for the graceful exit, return the vehicle's report."""
         self.proc.terminate()

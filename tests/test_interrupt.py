@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-from quadmrac_offboard.common.udp import free_udp_port
 from tests.sim_process import SimProcess
 
 CLI = [sys.executable, "-m", "quadmrac_offboard.cli"]
@@ -27,29 +26,11 @@ def _start_fly(tmp: Path, port: int) -> subprocess.Popen[str]:
     )
 
 
-def _wait_flying(tmp: Path, proc: subprocess.Popen[str], sim: SimProcess) -> None:
-    """Until the vehicle is armed in OFFBOARD (its tlog shows OFFBOARD armed heartbeats)."""
-    from pymavlink import mavutil
-
-    end = time.monotonic() + 60
-    while time.monotonic() < end:
-        assert proc.poll() is None, proc.stderr.read() if proc.stderr else ""
-        time.sleep(0.5)
-        if not sim.tlog.exists():
-            continue
-        log = mavutil.mavlink_connection(str(sim.tlog))
-        while (m := log.recv_match(type="HEARTBEAT")) is not None:
-            if m.get_srcSystem() == 1 and m.custom_mode == 0x60000 and m.base_mode & 128:
-                time.sleep(1.0)  # a second of flight
-                return
-    raise AssertionError("the flight never started")
-
-
 def test_sigint_lands_writes_and_exits_130(tmp_path: Path) -> None:
     sim = SimProcess(tmp_path, "--config", "demo")
     fly = _start_fly(tmp_path, sim.client_port)
     try:
-        _wait_flying(tmp_path, fly, sim)
+        sim.wait_flying()
         t0 = time.monotonic()
         fly.send_signal(signal.SIGINT)
         _, err = fly.communicate(timeout=30)
@@ -71,7 +52,7 @@ def test_sigterm_does_the_same(tmp_path: Path) -> None:
     sim = SimProcess(tmp_path, "--config", "demo")
     fly = _start_fly(tmp_path, sim.client_port)
     try:
-        _wait_flying(tmp_path, fly, sim)
+        sim.wait_flying()
         fly.send_signal(signal.SIGTERM)
         _, err = fly.communicate(timeout=30)
     finally:
@@ -82,21 +63,26 @@ def test_sigterm_does_the_same(tmp_path: Path) -> None:
 
 
 def test_a_second_interrupt_exits_at_once(tmp_path: Path) -> None:
-    """With no vehicle answering the LAND request the first interrupt would wait; the
-    second one ends the process at once."""
-    port = free_udp_port()
-    fly = _start_fly(tmp_path, port)
+    """The vehicle frozen (SIGSTOP) in flight: the first interrupt's LAND request gets no
+    answer and would wait offboard.interrupt_wait_s; the second ends the process at once."""
+    sim = SimProcess(tmp_path, "--config", "demo")
+    fly = _start_fly(tmp_path, sim.client_port)
     try:
-        time.sleep(2.0)
+        sim.wait_flying()
+        sim.proc.send_signal(signal.SIGSTOP)
         fly.send_signal(signal.SIGINT)
-        time.sleep(0.3)
+        time.sleep(1.0)
+        assert fly.poll() is None  # still waiting for the frozen vehicle's answer
         t0 = time.monotonic()
         fly.send_signal(signal.SIGINT)
-        fly.wait(timeout=10)
+        _, err = fly.communicate(timeout=10)
         took = time.monotonic() - t0
     finally:
         fly.kill()
-    assert fly.returncode == 130 and took < 2.0
+        sim.proc.send_signal(signal.SIGCONT)
+        sim.kill()
+    assert fly.returncode == 130 and took < 1.5, err
+    assert "interrupted again" in err
 
 
 def test_demo_interrupted_writes_its_partial_outputs(tmp_path: Path) -> None:

@@ -278,6 +278,7 @@ def test_failsafe_recovery_after_an_outage(cfg: ExperimentConfig, recovery: str)
     assert "left_offboard" in kinds and lp.s.phase == Phase.DONE, lp.s.error
     if recovery == "end":
         assert lp.s.recoveries == 0 and lp.s.samples < 2.7 * 250
+        assert lp.s.error is not None and "left OFFBOARD" in lp.s.error  # an early end
     else:
         # Level hover for prestream_s, OFFBOARD again, and the flight flown to its end
         # with the Θ̂ it had (frozen through the gap, adapting after).

@@ -49,9 +49,16 @@ def _figures(p: argparse.ArgumentParser) -> None:
 
 def _signing(p: argparse.ArgumentParser) -> None:
     p.add_argument(
+        "--signing-key-file",
+        default=None,
+        metavar="FILE",
+        help="MAVLink 2 signing key: a file holding 64 hex digits or a passphrase (SHA-256, "
+        "as MAVProxy); or the QUADMRAC_SIGNING_KEY variable",
+    )
+    p.add_argument(
         "--signing-key",
         default=None,
-        help="MAVLink 2 signing: 64 hex digits, or a passphrase (SHA-256, as MAVProxy)",
+        help="the key on the command line (visible in ps: prefer --signing-key-file)",
     )
     p.add_argument("--require-signing", action="store_true", help="drop unsigned frames (counted)")
 
@@ -131,6 +138,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--duration", type=seconds, default=None, help="flight seconds")
     f.add_argument("--summary", default=None, help="write summary.json here")
     f.add_argument("--trace", default=None, help="write the per-sample trace (CSV) here")
+    f.add_argument(
+        "--gcs-allow",
+        default=None,
+        metavar="SYSID[,SYSID...]",
+        help="ground stations allowed to change the MRAC's parameters (default: the first heard)",
+    )
     _signing(f)
     _faults(f, "its link faults, on this controller's socket")
     f.set_defaults(func=commands.fly)

@@ -33,18 +33,45 @@ def _profile(args: argparse.Namespace) -> Any:
     return load_profile(resolve_profile(args.faults))
 
 
+SIGNING_ENV = "QUADMRAC_SIGNING_KEY"
+
+
 def _signing(args: argparse.Namespace) -> dict[str, Any]:
-    """--signing-key / --require-signing as the codec's keyword arguments."""
+    """The signing key (--signing-key-file, the QUADMRAC_SIGNING_KEY variable, or
+    --signing-key, which ps shows to every user) and --require-signing, as the codec's
+    keyword arguments. The key itself is never printed."""
+    import os
+
     from quadmrac_offboard.common.codec import Signing, signing_key
 
-    if args.signing_key is None:
+    text: str | None = None
+    if args.signing_key_file:
+        path = checks.input_file(args.signing_key_file, "--signing-key-file")
+        text = path.read_text()
+    elif args.signing_key is not None:
+        LOG.warning(
+            "--signing-key: the key is visible to every user in ps; prefer "
+            "--signing-key-file or %s",
+            SIGNING_ENV,
+        )
+        text = args.signing_key
+    elif os.environ.get(SIGNING_ENV):
+        text = os.environ[SIGNING_ENV]
+    if text is None:
         if args.require_signing:
-            raise checks.UsageError("--require-signing needs --signing-key")
+            raise checks.UsageError(
+                f"--require-signing needs a key (--signing-key-file, {SIGNING_ENV}, --signing-key)"
+            )
         return {}
     try:
-        key = signing_key(args.signing_key)
+        key = signing_key(text)
     except ValueError as exc:
-        raise checks.UsageError(str(exc)) from None
+        raise checks.UsageError(str(exc).replace(text.strip(), "<key>")) from None
+    if not args.require_signing:
+        LOG.warning(
+            "signing: frames sent are signed; unsigned frames received are still accepted "
+            "(checked only once a sender has signed): add --require-signing to refuse them"
+        )
     return {"signing": Signing(key), "require_signed": bool(args.require_signing)}
 
 
@@ -305,9 +332,17 @@ def fly(args: argparse.Namespace) -> int:
     trace = checks.output_file(args.trace, "--trace")
     checks.output_file(args.tlog, "--tlog")
     link = _link(args.connect, "--connect")
-    overrides: dict[str, object] = {}
+    overrides: dict[str, Any] = {}
     if args.output:
         overrides["offboard"] = {"output": args.output}
+    if args.gcs_allow:
+        try:
+            allow = [int(x) for x in args.gcs_allow.split(",") if x.strip()]
+        except ValueError:
+            raise checks.UsageError(
+                f"--gcs-allow: expected system ids like 255,254, got {args.gcs_allow!r}"
+            ) from None
+        overrides.setdefault("offboard", {})["gcs_allow"] = allow
     cfg = load_config(_config_path(args.config, "px4.toml"), overrides or None)
     profile = _profile(args)
     app_cls: Any = FlyApp
@@ -337,6 +372,8 @@ def fly(args: argparse.Namespace) -> int:
             tlog=args.tlog,
             duration_s=args.duration,
             progress=progress_wanted(args.quiet),
+            trace=trace,
+            keep_trace=False,
             **_signing(args),
             **extra,
         )
@@ -348,8 +385,6 @@ def fly(args: argparse.Namespace) -> int:
         raise QuadmracError(f"--connect {args.connect}: {exc.strerror or exc}") from None
     if summary is not None:
         write_summary(doc, summary)
-    if trace is not None:
-        app.write_trace(trace)
     if doc["interrupted"]:
         what = doc["hand_over"]["confirmed"] if doc.get("hand_over") else None
         LOG.warning("interrupted%s", f" (vehicle in {what})" if what else "")

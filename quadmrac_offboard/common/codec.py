@@ -109,8 +109,22 @@ def split_frames(data: bytes | bytearray, rejects: Counter[str]) -> list[tuple[i
     return out
 
 
+# A new stream's first timestamp may be this far from the local clock (10 µs units): the
+# MAVLink signing spec's one minute behind; as far ahead, so that one signed frame from a
+# fast clock cannot move the acceptance window past every other sender.
+NEW_STREAM_WINDOW = 6_000_000
+MAX_STREAMS = 1024  # (link, sysid, compid) streams remembered
+
+
 class Signing:
-    """A MAVLink 2 signing key with per-stream timestamps (link id, sysid, compid)."""
+    """A MAVLink 2 signing key with per-stream timestamps (link id, sysid, compid).
+
+    The local clock is the wall clock in 10 µs units since 2015-01-01 (the spec's), kept
+    monotonic for what we sign (:meth:`next_timestamp`). Incoming: hash first, then the
+    stream's timestamp must increase; a stream never seen must start within
+    NEW_STREAM_WINDOW of the local clock. The spec lets a received timestamp move the
+    local clock forward; here it does not (a fast-clocked sender would otherwise shut out
+    every sender not yet heard: docs/security.md)."""
 
     def __init__(self, key: bytes, link_id: int = 0) -> None:
         if len(key) != 32:
@@ -118,11 +132,17 @@ class Signing:
         self.key = key
         self.link_id = link_id
         self.streams: dict[tuple[int, int, int], int] = {}
-        self.timestamp = 0
+        self.timestamp = 0  # the last timestamp we signed with
 
     @staticmethod
     def now() -> int:
         return int((time.time() - SIGNING_EPOCH_S) * 100_000)
+
+    def next_timestamp(self) -> int:
+        """The timestamp of the next frame we sign: the wall clock, and never the same
+        twice (frames signed within one 10 µs tick get successive values)."""
+        self.timestamp = max(self.timestamp + 1, self.now())
+        return self.timestamp
 
     def verify(self, frame: bytes | bytearray, sysid: int, compid: int) -> str | None:
         """None if the signature is good and fresh, else the reason it is not."""
@@ -138,10 +158,15 @@ class Signing:
         last = self.streams.get(key)
         if last is not None and ts <= last:
             return "replayed signature timestamp"
-        if last is None and ts + 6_000_000 < max(self.timestamp, self.now()):
-            return "stale signature timestamp"
+        if last is None:
+            now = self.now()
+            if ts + NEW_STREAM_WINDOW < now:
+                return "stale signature timestamp"
+            if ts > now + NEW_STREAM_WINDOW:
+                return "future signature timestamp"
+            if len(self.streams) >= MAX_STREAMS:
+                self.streams.pop(next(iter(self.streams)))  # the oldest stream forgotten
         self.streams[key] = ts
-        self.timestamp = max(self.timestamp, ts)
         return None
 
 
@@ -179,8 +204,9 @@ class MavCodec:
             self._tx.signing.secret_key = signing.key
             self._tx.signing.link_id = signing.link_id
             self._tx.signing.sign_outgoing = True
-            self._tx.signing.timestamp = Signing.now()
+            self._tx.signing.timestamp = signing.next_timestamp()
         self.rejects: Counter[str] = Counter()
+        self.signed_senders: set[tuple[int, int]] = set()  # seen with a good signature
         self.last_unknown_id = -1
         self.skipped = 0  # frames left undecoded because their id was not wanted
         self.rx_frames = 0
@@ -246,8 +272,13 @@ class MavCodec:
                 if why is not None:
                     self.rejects[why] += 1
                     return None
+                self.signed_senders.add((sysid, compid))
             elif self.require_signed:
                 self.rejects["unsigned frame"] += 1
+                return None
+            elif (sysid, compid) in self.signed_senders:
+                # a sender that signs does not stop: an unsigned frame in its name is forged
+                self.rejects["unsigned frame from a signing sender"] += 1
                 return None
         try:
             msg = _unpack(buf, msgid, hl, mlen, signed, crc)
@@ -264,6 +295,10 @@ class MavCodec:
         signed frame, go through pymavlink."""
         names = None if self.signing is not None else _pack_plan(msg)
         if names is None:
+            if self.signing is not None:
+                # pymavlink adds 1 (10 µs) per frame; the clock must follow the wall clock
+                # or a peer started later finds our stream a minute stale.
+                self._tx.signing.timestamp = self.signing.next_timestamp()
             buf = bytes(msg.pack(self._tx))
         else:
             vals: list[Any] = []

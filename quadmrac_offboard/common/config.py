@@ -350,6 +350,19 @@ class OffboardConfig:
         gt=0,
     )
     diagnostics_hz: float = param(10.0, unit="Hz", doc="NAMED_VALUE_FLOAT/DEBUG rate", ge=0)
+    gcs_allow: tuple[int, ...] = param(
+        (),
+        doc="systems allowed to change the MRAC's parameters in flight (empty: the first "
+        "ground station heard)",
+        ge=1,
+        le=255,
+    )
+    stall_timeout_s: float = param(
+        3.0,
+        unit="s",
+        doc="no ATTITUDE for this long ends the flight (in the air: the hand over, LAND)",
+        gt=0,
+    )
 
 
 @dataclass(frozen=True)

@@ -83,8 +83,14 @@ class UdpTransport:
         self.local: Addr = ("", 0)
 
     async def open(self, on_data: OnData) -> None:
-        bind = (self.spec.host, self.spec.port) if self.spec.listens else ("0.0.0.0", 0)
-        await self.endpoint.open(bind, on_data)
+        if self.spec.listens:
+            # shared, so that a socket connected to the vehicle can take its stream apart
+            bind = (self.spec.host, self.spec.port)
+            await self.endpoint.open(bind, on_data, share_port=True)
+        else:  # connected: only the vehicle's datagrams reach us
+            await self.endpoint.open(
+                ("0.0.0.0", 0), on_data, connect=(self.spec.host, self.spec.port)
+            )
         self.local = self.endpoint.local
 
     def send(self, data: bytes, peer: Addr | None = None) -> None:

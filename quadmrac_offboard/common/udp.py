@@ -6,6 +6,7 @@ import asyncio
 import socket
 import time
 from collections.abc import Callable
+from typing import Any
 
 Addr = tuple[str, int]
 CHAIN_S = 0.005  # longest stretch of busy polling before the event loop runs again
@@ -62,12 +63,29 @@ class UdpEndpoint:
         self.transport: asyncio.DatagramTransport | None = None
         self.protocol: _Protocol | None = None
         self.local: Addr = ("", 0)
+        self._paused = False
 
-    async def open(self, bind: Addr, on_datagram: Callable[[bytes, Addr], None]) -> None:
+    async def open(
+        self,
+        bind: Addr,
+        on_datagram: Callable[[bytes, Addr], None],
+        *,
+        share_port: bool = False,
+        connect: Addr | None = None,
+    ) -> None:
+        """Bind (with ``share_port``, a port other sockets of ours share: SO_REUSEPORT) and,
+        with ``connect``, take datagrams from that peer only. A connected socket on a
+        shared port gets its peer's datagrams and the unconnected one everyone else's
+        (the kernel picks the most specific socket): a flood from elsewhere never queues
+        behind, or in front of, the vehicle's stream."""
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        if share_port:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
         sock.bind(bind)
+        if connect is not None:
+            sock.connect(connect)
         sock.setblocking(False)
         loop = asyncio.get_running_loop()
         tr, pr = await loop.create_datagram_endpoint(lambda: _Protocol(on_datagram), sock=sock)
@@ -82,9 +100,24 @@ class UdpEndpoint:
         if self.protocol is not None:
             self.protocol.busy_poll_s = seconds
 
-    def send(self, data: bytes, addr: Addr) -> None:
+    def send(self, data: bytes, addr: Addr | None) -> None:
         if self.transport is not None and not self.transport.is_closing():
             self.transport.sendto(data, addr)
+
+    def pause(self, seconds: float) -> None:
+        """Stop reading for a while (the kernel drops what overflows the buffer)."""
+        tr: Any = self.transport
+        if tr is None or tr.is_closing() or self._paused:
+            return
+        tr.pause_reading()  # the selector transport has it; typeshed's base does not
+        self._paused = True
+        asyncio.get_running_loop().call_later(seconds, self._resume)
+
+    def _resume(self) -> None:
+        tr: Any = self.transport
+        self._paused = False
+        if tr is not None and not tr.is_closing():
+            tr.resume_reading()
 
     def close(self) -> None:
         if self.transport is not None:

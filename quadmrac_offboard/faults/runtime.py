@@ -75,15 +75,24 @@ class FaultyEndpoint(UdpEndpoint):
         self._send_runner = PipeRunner(self.send_pipe, self._send_now)
         self._recv_runner: PipeRunner | None = None
 
-    async def open(self, bind: Addr, on_datagram: Callable[[bytes, Addr], None]) -> None:
+    async def open(
+        self,
+        bind: Addr,
+        on_datagram: Callable[[bytes, Addr], None],
+        *,
+        share_port: bool = False,
+        connect: Addr | None = None,
+    ) -> None:
         self._recv_runner = PipeRunner(self.recv_pipe, lambda d, a: on_datagram(d, a))
         runner = self._recv_runner
-        await super().open(bind, lambda d, a: runner.push(d, a))
+        await super().open(
+            bind, lambda d, a: runner.push(d, a), share_port=share_port, connect=connect
+        )
 
     def _send_now(self, data: bytes, addr: Any) -> None:
         super().send(data, addr)
 
-    def send(self, data: bytes, addr: Addr) -> None:
+    def send(self, data: bytes, addr: Addr | None) -> None:
         self._send_runner.push(data, addr)
 
     def close(self) -> None:

@@ -21,19 +21,32 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.links import LinkSpec, parse_link
 from quadmrac_offboard.common.tlog import TlogWriter
-from quadmrac_offboard.common.transports import Transport, transport_for
+from quadmrac_offboard.common.transports import Transport, UdpTransport, transport_for
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
+from quadmrac_offboard.offboard.gate import SourceGate
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
-from quadmrac_offboard.results import write_trace_csv
+from quadmrac_offboard.results import TraceWriter, write_trace_csv
 
 LOG = logging.getLogger(__name__)
+# What is read from anyone but the vehicle: heartbeats (who the ground stations are) and
+# the parameter protocol.
+GCS_MSGIDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+        mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+        mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_LIST,
+        mavlink.MAVLINK_MSG_ID_PARAM_SET,
+    }
+)
+FLOOD_PAUSE_S = 0.1
 # Session events shown as warnings (the rest as information).
 WARN_EVENTS = frozenset(
     {"error", "link_lost", "left_offboard", "offboard_denied", "disarmed", "other_vehicle"}
@@ -52,11 +65,17 @@ class FlyApp:
         signing: Signing | None = None,
         require_signed: bool = False,
         link_faults: FaultProfile | None = None,
+        trace: str | Path | None = None,
+        keep_trace: bool = True,
     ) -> None:
         self.cfg = cfg
         self.link = parse_link(connect) if isinstance(connect, str) else connect
         self.mode = self.link.kind
         self.session = FlightSession(cfg, duration_s)
+        # --trace: rows go to the file as they are made; kept in memory only if asked
+        self.trace_writer = TraceWriter(trace) if trace else None
+        if self.trace_writer is not None or not keep_trace:
+            self.session.trace_to(self.trace_writer, keep=keep_trace)
         self.codec = MavCodec(
             cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
         )
@@ -69,8 +88,16 @@ class FlyApp:
                 f"--faults: in-process link faults act on UDP links, not {self.link.kind}; "
                 "put the proxy (quadmrac faults) in front of it instead"
             )
+        # The link's socket, and (listening on UDP) the vehicle's own once it is found; the
+        # profile's link faults act on the vehicle's (its stream is the faulty link).
         self.endpoint: UdpEndpoint = endpoint_for(link_faults, keep_corrupted=True)
-        self.transport: Transport = transport_for(self.link, self.endpoint if udp else None)
+        listens_udp = self.link.kind == "udpin"
+        self.transport: Transport = transport_for(
+            self.link, None if listens_udp else (self.endpoint if udp else None)
+        )
+        self.vehicle_ep: UdpEndpoint | None = None
+        self.gate = SourceGate()
+        self.impostor_frames = 0
         self.fault_profile = link_faults.name if link_faults is not None else None
         # The vehicle's address: a UDP peer learnt from its datagrams (udpin) or given
         # (udpout); a stream has one other end.
@@ -93,6 +120,10 @@ class FlyApp:
 
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
+            return
+        if self.vehicle_ep is not None:  # the vehicle's own, connected socket
+            for m in msgs:
+                self.vehicle_ep.send(self._pack(m), None)
             return
         peer = self.vehicle if self.vehicle != ("", 0) else None
         for m in msgs:
@@ -124,25 +155,89 @@ class FlyApp:
                 self.transport.send(raw, a)
 
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        """A datagram on the link's socket: the vehicle's (until its own socket is open,
+        and always on a stream or a udpout link), or another peer's."""
+        if self.vehicle is not None and self.vehicle != ("", 0) and addr != self.vehicle:
+            self._from_other(data, addr)
+        else:
+            self._from_vehicle(data, addr)
+
+    def _from_vehicle(self, data: bytes, addr: Addr) -> None:
         t_in = time.perf_counter()
         if self.tlog is not None:
             self.tlog.write_datagram(data)
         s = self.session
         for f in self.codec.feed(data, WANTED_MSGIDS):
             self.rx += 1
+            had_target = s.target is not None
             out = s.on_frame(f, time.monotonic())
-            if s.target is not None and (f.sysid, f.compid) == s.target and self.link.listens:
-                self.vehicle = addr  # reply where the vehicle speaks from (it may move)
+            if not had_target and s.target is not None and self.vehicle is None:
+                self._lock_address(addr)
             self._send(out)
             if out and f.msgid == 30 and s.phase == Phase.FLY:
                 self.latencies.append(time.perf_counter() - t_in)
                 if self._fly_t0 is None:
                     self._fly_t0 = t_in
                 self._fly_t1 = time.perf_counter()
-        if addr != self.vehicle and self.mode in ("udpin", "udpout"):
-            self.gcs_peers[addr] = time.monotonic()
         self._send_gcs()
         self._after_input()
+
+    def _lock_address(self, addr: Addr) -> None:
+        """The vehicle is found: its address is the only one whose frames fly. On a
+        listening UDP link a socket connected to it takes its stream from now on (the
+        kernel keeps everyone else's datagrams on the shared one)."""
+        self.vehicle = addr
+        LOG.debug("vehicle at %s:%d", addr[0], addr[1])
+        if self.mode == "udpin":
+            asyncio.get_running_loop().create_task(self._open_vehicle_socket(addr))
+
+    async def _open_vehicle_socket(self, addr: Addr) -> None:
+        ep = self.endpoint  # the one with the profile's link faults, if any
+        try:
+            await ep.open(
+                (self.link.host, self.link.port),
+                self._from_vehicle,
+                share_port=True,
+                connect=addr,
+            )
+        except OSError as exc:  # the shared socket still works: stay on it
+            LOG.warning("no socket of the vehicle's own (%s): flying on the shared one", exc)
+            return
+        ep.set_busy_poll(self.cfg.offboard.busy_poll_s)
+        self.vehicle_ep = ep
+
+    def _from_other(self, data: bytes, addr: Addr) -> None:
+        """Anyone but the vehicle: ground stations may read and (if allowed) set the
+        controller's parameters; a frame in the vehicle's name from here is counted and
+        dropped; past a per-source budget, datagrams are shed (a flood costs the flight
+        nothing but these counters)."""
+        now = time.monotonic()
+        verdict = self.gate.admit(addr, now)
+        if verdict == "pause":
+            self.transport_endpoint_pause()
+            return
+        if verdict == "shed":
+            return
+        s = self.session
+        for f in self.codec.feed(data, GCS_MSGIDS):
+            if s.target is not None and f.sysid == s.target[0]:
+                self.impostor_frames += 1  # the vehicle's ids from another address
+                continue
+            self.rx += 1
+            if f.msgid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
+                self.gcs_peers[addr] = now
+                s.gcs.saw_heartbeat(f)
+            else:
+                self.gcs_peers[addr] = now
+                self._send(s.on_frame(f, now))
+        self._send_gcs()
+        self._after_input()
+
+    def transport_endpoint_pause(self) -> None:
+        """A flood on the shared socket: stop reading it for a moment (the kernel drops
+        what overflows); the vehicle's own socket is not touched."""
+        if self.vehicle_ep is not None and isinstance(self.transport, UdpTransport):
+            self.transport.endpoint.pause(FLOOD_PAUSE_S)
 
     def _after_input(self) -> None:
         """After anything the session handled: what it says, the end, the progress bar,
@@ -256,7 +351,13 @@ class FlyApp:
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} s {postfix}",
             )
         await self.transport.open(self._on_datagram)
-        self.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
+        if isinstance(self.transport, UdpTransport):
+            self.transport.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
+        if self.link.kind == "udpin" and not self.cfg.offboard.gcs_allow:
+            LOG.warning(
+                "the first ground station heard may change the MRAC's parameters in flight "
+                "(--gcs-allow SYSID to name who may)"
+            )
         if self.link.listens:
             LOG.info("waiting for a heartbeat on %s", self.link)
         else:
@@ -275,6 +376,10 @@ class FlyApp:
                     loop.remove_signal_handler(sig)
             self._stop_timers(limit)
             self.transport.close()
+            if self.vehicle_ep is not None:
+                self.vehicle_ep.close()
+            if self.trace_writer is not None:
+                self.trace_writer.close()
             if self.tlog is not None:
                 self.tlog.close()
             if self._bar is not None:
@@ -294,6 +399,10 @@ class FlyApp:
             "losses": s.record.losses,
             "rejected": dict(self.codec.rejects),
             "loss_detect_s": s.record.loss_detect_s,
+            "vehicle_address": None if self.vehicle in (None, ("", 0)) else list(self.vehicle),
+            "own_socket": self.vehicle_ep is not None,
+            "impostor_frames": self.impostor_frames,
+            "others": self.gate.stats(),
         }
         if isinstance(self.endpoint, FaultyEndpoint):
             doc["link"]["faults"] = {"profile": self.fault_profile, **self.endpoint.stats()}

@@ -40,6 +40,10 @@ class FlightRecord:
     losses: int = 0
     dt_rejected: int = 0  # duplicate or reordered samples
     meas_rejected: int = 0  # samples with a non-finite field
+    # Where the trace goes: kept in memory (virtual flights, tests) and/or streamed to a
+    # writer with ``append`` (``fly --trace``: bounded memory).
+    keep: bool = True
+    sink: Any = None
 
     def event(self, t_s: float, kind: str, text: str) -> None:
         self.events.append({"t_s": round(t_s, 4), "kind": kind, "text": text})
@@ -63,7 +67,10 @@ class FlightRecord:
         row = np.empty(N_TRACE)
         row[:] = np.nan
         trace_row(row, t, time_boot, meas, _NO_TRUTH, r4, u, diag, 1.0 if frozen else 0.0)
-        self.trace.append(row)
+        if self.keep:
+            self.trace.append(row)
+        if self.sink is not None:
+            self.sink.append(row)
         return row
 
     @property

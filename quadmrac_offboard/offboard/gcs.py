@@ -46,6 +46,7 @@ from quadmrac_offboard.control.layout import (
 )
 
 PARAM_MSGS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
+MAV_TYPE_GCS = 6
 GAMMA_NAMES = ("MRAC_GAMMA_R", "MRAC_GAMMA_P", "MRAC_GAMMA_Y")
 DEBUG_ARRAY_ID = 1
 
@@ -63,8 +64,13 @@ class GcsLink:
         bounds: dict[str, Bounds],
         period_s: float,
         rate_hz: float = 0.0,
+        allowed: tuple[int, ...] = (),
     ) -> None:
         self.ctrl = ctrl
+        # Who may PARAM_SET: the configured systems, else the first ground station heard
+        # (a heartbeat of MAV_TYPE_GCS, or its first parameter message). Reading is open.
+        self.allowed: set[int] | None = set(allowed) if allowed else None
+        self.refused_sets = 0
         self.rate_hz = rate_hz  # diagnostics rate (vehicle time)
         self.next_diag_vt = 0.0
         # For ground stations, not the vehicle: parameter replies, STATUSTEXT about them,
@@ -111,11 +117,29 @@ class GcsLink:
             return self.server.request_read(m)
         return self.server.set(m)
 
-    def on_param_message(self, kind: str, m: Any, ids: tuple[int, int]) -> list[tuple[str, float]]:
-        """A parameter-protocol message: answered into :attr:`outbox` when addressed to
-        ``ids`` (our sysid, compid) or broadcast; returns the changes it made."""
+    def saw_heartbeat(self, f: Any) -> None:
+        """A heartbeat from a peer other than the vehicle: the first ground station heard
+        may set parameters when no --gcs-allow was given."""
+        if self.allowed is None and int(f.msg.type) == MAV_TYPE_GCS:
+            self.allowed = {f.sysid}
+
+    def on_param_message(
+        self, kind: str, m: Any, ids: tuple[int, int], source: int = 0
+    ) -> list[tuple[str, float]]:
+        """A parameter-protocol message from system ``source``: answered into
+        :attr:`outbox` when addressed to ``ids`` (our sysid, compid) or broadcast; a
+        PARAM_SET from a system not allowed is refused; returns the changes made."""
         if m.target_system not in (0, ids[0]) or m.target_component not in (0, ids[1]):
             return []
+        if kind == "PARAM_SET":
+            if self.allowed is None:
+                self.allowed = {source}
+            if source not in self.allowed:
+                self.refused_sets += 1
+                who = ", ".join(str(a) for a in sorted(self.allowed))
+                text = f"PARAM_SET from {source} refused: only {who}"
+                self.outbox.append(self.mav.statustext_encode(4, text.encode()[:50]))
+                return []
         r = self.handle(kind, m)
         self.outbox.extend(r.messages)
         if r.statustext is not None:

@@ -81,6 +81,7 @@ WANTED_MSGIDS = frozenset(
 OFFBOARD_RETRIES = 3
 ARM_QUIET_S = 0.1  # no setpoint while an arm ACK is this fresh (< COM_OF_LOSS_T, 1 s)
 HEARTBEAT_PERIOD_S = 1.0
+TIME_JUMP_S = 10.0  # a vehicle clock leaping further ahead than this is not a flight's time
 IDENTIFY_RETRY_S = 1.0
 LANDED_WAIT_S = 30.0  # vehicle time the hand over waits for a landing vehicle to disarm
 OWN_DESCENT_MPS = 0.5  # the controller's own landing when the vehicle refuses every mode
@@ -187,6 +188,11 @@ class FlightSession:
         self.prestream_rate = RateMeter()  # ATTITUDE before OFFBOARD
         self.flight_rate = RateMeter()  # ATTITUDE flown on
         self.rate_warned = False
+        self._suspect: tuple[px4.Mode, bool] | None = None  # a heartbeat awaiting its twin
+        self.unconfirmed_heartbeats = 0
+        self.stalled_since: float | None = None  # wall time the stall ended the flight
+        self.locked_wall: float | None = None  # wall time the vehicle was found
+        self.advanced_wall: float | None = None  # wall time the vehicle's clock last moved
         self._queued: list[Any] = []  # messages produced outside an input (a hand over)
         # The vehicle's STATUSTEXTs (severity, text), for the adapter to show as they come.
         self.vehicle_texts: deque[tuple[int, str]] = deque(maxlen=64)
@@ -205,8 +211,18 @@ class FlightSession:
             bounds,
             cfg.run.control_period_s,
             self.o.diagnostics_hz,
+            self.o.gcs_allow,
         )
+        keep = getattr(self, "record", None)
         self.record = FlightRecord(vectors.theta_ideal, bounds, cfg.metrics.sup_after_s)
+        if keep is not None:
+            self.record.keep, self.record.sink = keep.keep, keep.sink
+            self.record.events = keep.events  # what happened before the design changed
+
+    def trace_to(self, sink: Any, keep: bool = False) -> None:
+        """Stream the trace to ``sink`` (an ``append(row)`` writer) instead of (or
+        besides) keeping it in memory."""
+        self.record.sink, self.record.keep = sink, keep
 
     def _warm_up(self) -> None:
         """Load the compiled step now: its first call costs up to seconds, which a lockstep
@@ -311,6 +327,10 @@ class FlightSession:
             due.append(self.started_wall + self.o.connect_timeout_s + 1e-6)
         if self.phase == Phase.IDENTIFY and self.identify_sent:
             due.append(self.identify_sent[-1] + IDENTIFY_RETRY_S)
+        last = self.advanced_wall if self.advanced_wall is not None else self.locked_wall
+        if last is not None and self.phase not in (Phase.WAIT_VEHICLE, Phase.IDENTIFY):
+            base = self.stalled_since if self.stalled_since is not None else last
+            due.append(base + self.o.stall_timeout_s + 1e-6)
         if self.target is not None:
             att = -math.inf if self.last_att_wall is None else self.last_att_wall + 1.0 + 1e-6
             due.append(max(self.last_hb_wall + HEARTBEAT_PERIOD_S, att))
@@ -356,7 +376,8 @@ class FlightSession:
             self._on_heartbeat(f, wall, out)
             return out
         if t in PARAM_MSGS:
-            for name, value in self.gcs.on_param_message(t, m, (self.o.sysid, self.o.compid)):
+            ids = (self.o.sysid, self.o.compid)
+            for name, value in self.gcs.on_param_message(t, m, ids, f.sysid):
                 self._event("param", f"{name} set to {value:g}")
             return out
         if self.target is None or (f.sysid, f.compid) != self.target:
@@ -405,12 +426,24 @@ class FlightSession:
             return
         mode = px4.mode_of(m.custom_mode)
         armed = px4.is_armed(m)
+        ph = self.phase
+        contradicts = ph == Phase.FLY and (not armed or mode[0] != px4.OFFBOARD)
+        # A heartbeat that contradicts the vehicle's recent ones is acted on when the next
+        # one says the same; the vehicle is asked for that one at once (REQUEST_MESSAGE),
+        # so a real change costs a round trip and one stray or forged frame ends nothing.
+        if contradicts and self._suspect != (mode, armed):
+            self._suspect = (mode, armed)
+            self.unconfirmed_heartbeats += 1
+            params = [float(M.MAVLINK_MSG_ID_HEARTBEAT), 0, 0, 0, 0, 0, 0]
+            out.append(self._command_msg(M.MAV_CMD_REQUEST_MESSAGE, params))
+            return
+        self._suspect = None
         self.vehicle_mode = mode
         was_armed, self.vehicle_armed = self.vehicle_armed, armed
-        ph = self.phase
         if ph == Phase.FLY:
             if not armed:
                 self._event("disarmed", "vehicle disarmed in flight")
+                self.error = self.error or "the vehicle disarmed in flight"
                 self._set_phase(Phase.DONE)
             elif mode[0] != px4.OFFBOARD:
                 self._event("left_offboard", f"vehicle left OFFBOARD (mode {px4.mode_name(mode)})")
@@ -419,6 +452,10 @@ class FlightSession:
                     self.recover_from = None
                 else:
                     # The vehicle's own failsafe flies it now: the flight ends here.
+                    self.error = self.error or (
+                        f"the vehicle left OFFBOARD for {px4.mode_name(mode)} in flight "
+                        "(its failsafe flies it)"
+                    )
                     self._set_phase(Phase.DONE)
             elif self.mode_unconfirmed:
                 self.mode_unconfirmed = False
@@ -441,6 +478,7 @@ class FlightSession:
             self.abort(f"vehicle {f.sysid}/{f.compid}: {why}")
             return
         self._event("vehicle", f"vehicle {f.sysid}/{f.compid} found (PX4)")
+        self.locked_wall = wall
         out.append(self.heartbeat())
         self.last_hb_wall = wall  # the wall-clock fallback waits a full second
         self._set_phase(Phase.IDENTIFY)
@@ -649,8 +687,17 @@ class FlightSession:
                 if meas is not None:
                     self.ctrl.resync(meas)
         self.last_att_wall = wall
+        if vt > self.vt or self.advanced_wall is None:
+            self.advanced_wall = wall  # a stream repeating one time is not telemetry
         if vt + 1.0 < self.vt:
             self._event("time_reset", f"vehicle time jumped back {self.vt:.3f} -> {vt:.3f} s")
+            self.t_prev = None
+        elif self.vt > 0.0 and vt - self.vt > TIME_JUMP_S:
+            # A clock leaping ahead (a stray or forged sample) must not end the flight:
+            # the flight's time goes on from where it was.
+            self._event("time_jump", f"vehicle time jumped ahead {self.vt:.3f} -> {vt:.3f} s")
+            if self.t0 is not None:
+                self.t0 += vt - self.vt
             self.t_prev = None
         self.vt = vt
         if self.vt - self.last_hb_vt >= HEARTBEAT_PERIOD_S:
@@ -868,6 +915,7 @@ class FlightSession:
         ):
             out.append(self.heartbeat())
             self.last_hb_wall = wall
+        self._stall(wall, out)
         rec = self.record
         if (
             self.phase in AIRBORNE
@@ -891,6 +939,25 @@ class FlightSession:
             elif pol == "level_hover" and self.encoder is not None:
                 out.append(self.encoder.level_hover(int(self.vt * 1000)))
         return out
+
+    def _stall(self, wall: float, out: list[Any]) -> None:
+        """No ATTITUDE for offboard.stall_timeout_s: before the flight the run ends; in
+        the air the hand over asks for LAND (blind), and after as long again the session
+        gives up (the vehicle's offboard-loss failsafe has it by then)."""
+        stall = self.o.stall_timeout_s
+        last = self.advanced_wall if self.advanced_wall is not None else self.locked_wall
+        if last is None or self.finished or wall - last <= stall:
+            return
+        if self.phase in (Phase.PRESTREAM, Phase.OFFBOARD, Phase.ARM):
+            self.abort(f"no new ATTITUDE from the vehicle for {wall - last:.1f} s")
+        elif self.phase in AIRBORNE:
+            if self.stalled_since is None:
+                self.stalled_since = wall
+                self.abort(f"no new ATTITUDE from the vehicle for {wall - last:.1f} s")
+                out.extend(self.take_queued())
+            elif wall - self.stalled_since > stall:
+                self._event("gave_up", "no telemetry: the vehicle's failsafe has it")
+                self._set_phase(Phase.FAILED)
 
     # ------------------------------------------------------------------ results
     def summary(self) -> dict[str, Any]:
@@ -935,6 +1002,7 @@ class FlightSession:
                 "own_descent": h.own_descent,
             },
             "events": rec.events,
+            "unconfirmed_heartbeats": self.unconfirmed_heartbeats,
             "recoveries": self.recoveries,
             "loss_detect_s": rec.loss_detect_s,
             "freezes": rec.freezes,
