@@ -715,8 +715,8 @@ def test_formats_by_bytes_whatever_the_name(tmp_path: Path, flight: Flight) -> N
         "unknown",
     ]
     assert read_log(ulg).format == "ulog" and read_log(df).format == "dataflash"
-    with pytest.raises(LogFormatError, match=r"c\.bin: is a tlog"):
-        read_log(tl)
+    tlog = read_log(tl)  # a tlog of heartbeats only: read, and no sessions
+    assert tlog.format == "tlog" and tlog.sessions == [] and tlog.topics["HEARTBEAT"].count == 5
     with pytest.raises(
         LogFormatError,
         match=r"d\.ulg: not a ULog, DataFlash or tlog file \(first bytes: 89 50 4e 47",

@@ -169,7 +169,7 @@ def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: P
     res = replay_records(cfg, b2, r2, rep2)
     s = res.summary
     assert 3.5 < s["attitude_rate_hz"] < 4.5 and s["reboots"] == 1
-    assert any("indicative only" in n for n in s["notes"])
+    assert any("indicative only" in w for w in s["warnings"])
     a = np.array(res.rows)
     col = {name: i for i, name in enumerate(COLUMNS)}
     assert a[:, col["substeps"]].max() >= 60  # 250 ms cut into 4 ms steps

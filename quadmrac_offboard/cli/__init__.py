@@ -132,18 +132,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser(
         "replay",
         parents=[common],
-        help="run a tlog through the MRAC (--out) or re-send it as a vehicle (--stream)",
+        help="run a flight log through the MRAC (--out) or re-send a tlog as a vehicle (--stream)",
     )
-    rp.add_argument("file", help="the tlog to read")
+    rp.add_argument(
+        "file", help="the log: tlog, PX4 ULog or ArduPilot DataFlash (told by its bytes)"
+    )
     rp.add_argument("--out", default=None, help="output directory (CSV, summary, plots)")
     rp.add_argument("--sysid", type=int, default=None, help="vehicle (default: first autopilot)")
     rp.add_argument("--config", default=None, help="controller TOML (default: demo.toml)")
     rp.add_argument(
         "--reference",
         default="auto",
-        choices=("auto", "level", "config"),
-        help="what the MRAC tracks: the log's ATTITUDE_TARGET (auto), level, or the config's "
-        "command profile from arming",
+        choices=("auto", "level", "recorded", "config"),
+        help="what the MRAC tracks: the log's attitude setpoints where a session has them "
+        "(auto, recorded), level at the recorded heading, or the config's commands from arming",
+    )
+    rp.add_argument(
+        "--strict", action="store_true", help="refuse a vehicle that is no multirotor or a slow log"
     )
     rp.add_argument("--stream", action="store_true", help="re-send the vehicle's frames over UDP")
     rp.add_argument("--connect", default=None, help="--stream target, udpout:HOST:PORT")

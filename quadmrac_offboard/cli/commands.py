@@ -364,6 +364,7 @@ def replay(args: argparse.Namespace) -> int:
         args.reference,
         fmt=args.format,
         dpi=args.dpi,
+        strict=args.strict,
     )
 
 

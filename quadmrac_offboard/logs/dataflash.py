@@ -11,6 +11,8 @@ roll, pitch, yaw       ATT.Roll, Pitch, Yaw (deg; Yaw a 0..360 heading)
 sp_roll/pitch/yaw      ATT.DesRoll, DesPitch, DesYaw (deg)
 p, q, r                RATE.R, P, Y (deg/s, body axes)
 sp_p, sp_q, sp_r       RATE.RDes, PDes, YDes (deg/s)
+act_roll/pitch/yaw     RATE.ROut, POut, YOut (the rate loops' normalised outputs, -1..1),
+act_thrust             RATE.AOut (the throttle out, 0..1)
 z_m, vz_mps            CTUN.Alt (m), CTUN.CRt (cm/s); without CTUN.Alt (Plane, Rover)
                        BARO.Alt (m), BARO.CRt (m/s) of the first instance (I = 0)
 sp_thrust              CTUN.ThO (0..1; Plane logs a percentage, divided by 100)
@@ -302,7 +304,7 @@ class _Read:
 
 _FIELDS = {
     "ATT": ("Roll", "Pitch", "Yaw", "DesRoll", "DesPitch", "DesYaw"),
-    "RATE": ("R", "P", "Y", "RDes", "PDes", "YDes"),
+    "RATE": ("R", "P", "Y", "RDes", "PDes", "YDes", "ROut", "POut", "YOut", "AOut"),
     "CTUN": ("Alt", "CRt", "ThO"),
     "BARO": ("I", "Alt", "CRt"),
 }
@@ -454,6 +456,18 @@ def _streams(
     if rsp is not None:
         held.append(rsp)
         sources["rate_setpoint"] = "RATE.RDes/PDes/YDes"
+    act = r.rows["RATE"].stream(
+        "RATE",
+        {
+            "act_roll": ("ROut", 1.0),
+            "act_pitch": ("POut", 1.0),
+            "act_yaw": ("YOut", 1.0),
+            "act_thrust": ("AOut", 1.0),
+        },
+    )
+    if act is not None:
+        held.append(act)
+        sources["actuators"] = "RATE.ROut/POut/YOut/AOut"
     ctun = r.rows["CTUN"]
     alt = ctun.stream("CTUN", {"z_m": ("Alt", 1.0), "vz_mps": ("CRt", 0.01)})  # CRt in cm/s
     if alt is None:

@@ -18,6 +18,7 @@ import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +43,10 @@ PLAUSIBLE = {
     "sp_pitch": 2 * math.pi,
     "sp_yaw": 2 * math.pi,
     "sp_thrust": 10.0,  # normalised; PX4 and ArduPilot stay within 0..1
+    "act_roll": 10.0,  # normalised actuator controls: -1..1 (thrust 0..1)
+    "act_pitch": 10.0,
+    "act_yaw": 10.0,
+    "act_thrust": 10.0,
 }
 
 # Columns a session always has (NaN where the log has none), in this order.
@@ -58,18 +63,24 @@ HELD_COLUMNS = (
     "sp_p",
     "sp_q",
     "sp_r",
+    "act_roll",
+    "act_pitch",
+    "act_yaw",
+    "act_thrust",
 )
 
 
 @dataclass(frozen=True)
 class VehicleInfo:
     """What flew: ``autopilot`` and ``vehicle_type`` from fixed vocabularies, ``detail``
-    the evidence (e.g. ``"MAV_TYPE=22 vehicle_type=1 is_vtol=1"``)."""
+    the evidence (e.g. ``"MAV_TYPE=22 vehicle_type=1 is_vtol=1"``); ``compid`` the MAVLink
+    component whose telemetry was read (tlogs; None elsewhere)."""
 
     autopilot: str  # one of AUTOPILOTS
     vehicle_type: str  # one of VEHICLE_TYPES
     detail: str
     sysid: int | None
+    compid: int | None = None
 
 
 @dataclass(frozen=True)
@@ -90,12 +101,17 @@ class Session:
     """One continuous stretch of the log's clock, sampled at the attitude instants.
 
     Angles in rad (ZYX Euler, yaw in [-π, π)), rates in rad/s (body), ``z_m``/``vz_mps``
-    up-positive. ``sp_thrust`` is the normalised collective thrust (0..1, up). ``armed``
-    is held from the latest arming event (False before the first). ``modes`` lists the
-    mode in force at ``t_s[0]`` (if known) and then every change within the session.
-    ``sources`` says which topic or message each column group came from, under the keys
-    ``attitude``, ``rates``, ``altitude``, ``attitude_setpoint``, ``thrust_setpoint``,
-    ``rate_setpoint``, ``armed``, ``modes`` (a key is absent when the log has none).
+    up-positive. ``sp_thrust`` is the normalised collective thrust (0..1, up). ``act_*``
+    are the normalised actuator controls the vehicle's attitude loop put out (or an
+    offboard program sent it): torques in -1..1, thrust in 0..1. ``armed`` is held from the
+    latest arming event (False before the first); ``streaming`` is True from the first
+    offboard setpoint the session has seen (a program was streaming to the vehicle).
+    ``modes`` lists the mode in force at ``t_s[0]`` (if known) and then every change within
+    the session. ``sources`` says which topic or message each column group came from, under
+    the keys ``attitude``, ``rates``, ``altitude``, ``attitude_setpoint``,
+    ``thrust_setpoint``, ``rate_setpoint``, ``actuators``, ``armed``, ``streaming``,
+    ``modes`` (a key is absent when the log has none). ``wall_t0_s`` is the wall clock
+    (Unix s) at the first sample where the log has one (a tlog's record stamps), else NaN.
     """
 
     t_s: F64
@@ -114,9 +130,15 @@ class Session:
     sp_p: F64
     sp_q: F64
     sp_r: F64
+    act_roll: F64
+    act_pitch: F64
+    act_yaw: F64
+    act_thrust: F64
     armed: NDArray[np.bool_]
+    streaming: NDArray[np.bool_]
     modes: list[tuple[float, str]] = field(default_factory=list)
     sources: dict[str, str] = field(default_factory=dict)
+    wall_t0_s: float = math.nan
 
     def __len__(self) -> int:
         return int(self.t_s.size)
@@ -132,7 +154,8 @@ class FlightLog:
 
     ``duration_s`` is the time the sessions cover (sum of their spans). ``damage`` counts
     problems by kind (``"truncated message"``, ``"bad framing"``, ...); ``notes`` are
-    one-line remarks (what was missing, which fallback was used).
+    one-line remarks (what was missing, which fallback was used). ``reader`` is the
+    format's own reader report where it has one (a tlog's: records, skips, systems).
     """
 
     path: str
@@ -143,6 +166,7 @@ class FlightLog:
     duration_s: float
     damage: dict[str, int]
     notes: list[str]
+    reader: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -190,16 +214,20 @@ class _Clean:
     epoch: NDArray[np.int64]  # clock epoch (0, 1, ... after each reset) per sample
 
 
-def _clean(stream: Stream, damage: Counter[str], strict: bool) -> _Clean:
+def _clean(
+    stream: Stream, damage: Counter[str], strict: bool, zero_time_valid: bool = False
+) -> _Clean:
     """Drop samples whose time is unusable; number the clock epochs.
 
     A sample out of line with both neighbours (a spike or a dip: one torn timestamp) is
     dropped; any other step backwards is a clock reset and starts a new epoch. With
     ``strict`` (the attitude stream), repeated timestamps are dropped too, so that time is
-    strictly increasing within an epoch.
+    strictly increasing within an epoch. ``zero_time_valid``: a time of 0 is a sample
+    (MAVLink's time_boot_ms 0 is the first millisecond after boot), not "no time".
     """
     t = np.asarray(stream.t_s, dtype=np.float64)
-    keep = np.isfinite(t) & (t > 0.0)  # PX4 and ArduPilot both write 0 for "no time"
+    # PX4 and ArduPilot's own logs both write 0 for "no time"
+    keep = np.isfinite(t) & ((t >= 0.0) if zero_time_valid else (t > 0.0))
     if (bad := int(keep.size - np.count_nonzero(keep))) > 0:
         damage["zero or invalid timestamp"] += bad
     t = t[keep]
@@ -286,6 +314,7 @@ def build_sessions(
     armed: Stream | None,
     modes: Stream | None,
     mode_name: Callable[[int], str],
+    streaming: Stream | None = None,
     sources: Mapping[str, str],
     gap_s: float,
     damage: Counter[str],
@@ -296,8 +325,9 @@ def build_sessions(
 
     ``held`` streams carry columns named after :data:`HELD_COLUMNS`; ``armed`` a column
     ``"armed"`` (0/1), ``modes`` a column ``"mode"`` (a number ``mode_name`` turns into a
-    name). Streams are matched to the attitude by clock epoch: the k-th reset of each
-    stream is taken as the same reboot.
+    name); ``streaming`` the instants of offboard setpoints (any column). Streams are
+    matched to the attitude by clock epoch: the k-th reset of each stream is taken as the
+    same reboot.
     """
     att = _clean(attitude, damage, strict=True)
     ok = np.isfinite(att.cols["roll"]) & np.isfinite(att.cols["pitch"])
@@ -308,6 +338,7 @@ def build_sessions(
     others = [_clean(_plausible(s, damage), damage, strict=False) for s in held]
     arm = _clean(armed, damage, strict=False) if armed is not None else None
     mod = _clean(modes, damage, strict=False) if modes is not None else None
+    stm = _clean(streaming, damage, strict=False) if streaming is not None else None
     n_att_epochs = int(att.epoch[-1]) + 1 if att.t.size else 0
     for s, c in zip(held, others, strict=True):
         n = int(c.epoch[-1]) + 1 if c.t.size else 0
@@ -329,7 +360,7 @@ def build_sessions(
             continue
         t = att.t[a:b].copy()
         e = int(att.epoch[a])
-        cols = {k: np.full(t.shape, np.nan) for k in HELD_COLUMNS}
+        cols: dict[str, Any] = {k: np.full(t.shape, np.nan) for k in HELD_COLUMNS}
         for c in others:
             for k, v in _hold(c, e, t).items():
                 cols[k] = v
@@ -338,6 +369,9 @@ def build_sessions(
             armed_arr = np.asarray(np.nan_to_num(a_col, nan=0.0) > 0.5)
         else:
             armed_arr = np.zeros(t.shape, dtype=bool)
+        stream_arr = np.zeros(t.shape, dtype=bool)
+        if stm is not None and (st := stm.t[_epoch_slice(stm, e)]).size:
+            stream_arr = np.asarray(t >= st[0])  # from the epoch's first setpoint on
         mode_list = _mode_events(mod, e, float(t[0]), float(t[-1]), mode_name) if mod else []
         sessions.append(
             Session(
@@ -346,6 +380,7 @@ def build_sessions(
                 pitch=att.cols["pitch"][a:b].copy(),
                 yaw=wrap_pi(att.cols["yaw"][a:b]),
                 armed=armed_arr,
+                streaming=stream_arr,
                 modes=mode_list,
                 sources=dict(sources),
                 **cols,
@@ -368,6 +403,7 @@ def finish(
     topics: dict[str, TopicStats],
     damage: Counter[str],
     notes: list[str],
+    reader: dict[str, Any] | None = None,
 ) -> FlightLog:
     """The :class:`FlightLog`, with damage as a plain dict of non-zero counts."""
     return FlightLog(
@@ -379,4 +415,5 @@ def finish(
         duration_s=float(sum(s.duration_s for s in sessions)),
         damage={k: int(v) for k, v in sorted(damage.items()) if v},
         notes=notes,
+        reader=reader or {},
     )

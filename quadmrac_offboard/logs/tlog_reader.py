@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+from pymavlink.dialects.v20 import all as dialect
 
 from quadmrac_offboard.common.codec import (
-    _CRC_EXTRA,
     HEADER_V1,
     HEADER_V2,
     IFLAG_SIGNED,
@@ -37,6 +37,9 @@ from quadmrac_offboard.common.codec import (
 TS_MIN_US = 946_684_800_000_000  # 2000-01-01: older is not a tlog timestamp
 TS_MAX_US = 4_102_444_800_000_000  # 2100-01-01
 _TS = struct.Struct(">Q")
+# message id -> CRC_EXTRA of every message the fullest dialect knows (a superset of
+# common's, with the same values: checked in tests/test_replay.py)
+CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in dialect.mavlink_map.items()}
 
 
 @dataclass
@@ -102,7 +105,7 @@ def _frame_at(buf: bytes, i: int, n: int) -> tuple[int, int, int, int, int] | st
         return "no frame after timestamp"
     if end > n:
         return "truncated record at end"
-    extra = _CRC_EXTRA.get(msgid)
+    extra = CRC_EXTRA.get(msgid)
     if extra is None:
         return f"unknown message id {msgid}"
     crc = x25(bytes((extra,)), x25(buf[i + 1 : i + hl + mlen]))
@@ -315,8 +318,8 @@ def _scan(buf: bytes, path: str) -> tuple[Records, TlogReport] | None:
     from quadmrac_offboard.logs.tlog_scan import N_SC, scan_records
 
     if _EXTRA_TABLE is None:
-        _EXTRA_TABLE = np.full(max(_CRC_EXTRA) + 1, -1, dtype=np.int64)
-        for mid, extra in _CRC_EXTRA.items():
+        _EXTRA_TABLE = np.full(max(CRC_EXTRA) + 1, -1, dtype=np.int64)
+        for mid, extra in CRC_EXTRA.items():
             _EXTRA_TABLE[mid] = extra
     data = np.frombuffer(buf, dtype=np.uint8)
     out = np.empty((len(buf) // 16 + 1, N_SC), dtype=np.int64)

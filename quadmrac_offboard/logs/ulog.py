@@ -15,7 +15,11 @@ sp_roll/pitch/yaw      vehicle_attitude_setpoint.q_d[4]; older logs roll_body, p
                        yaw_body (also where q_d is not a unit quaternion)
 sp_thrust              -vehicle_attitude_setpoint.thrust_body[2]; older logs .thrust
 sp_p, sp_q, sp_r       vehicle_rates_setpoint.roll, pitch, yaw
+act_roll/pitch/yaw     actuator_controls_0.control[0..2], [3] thrust (PX4 before v1.14); else
+act_thrust             vehicle_torque_setpoint.xyz[3], -vehicle_thrust_setpoint.xyz[2]
 armed                  vehicle_status.arming_state == 2 (ARMED)
+streaming              from the first offboard_control_mode sample (published while an
+                       offboard program streams setpoints)
 modes                  vehicle_status.nav_state, named as PX4's NAVIGATION_STATE_*
 vehicle                parameter MAV_TYPE, vehicle_status.vehicle_type / is_vtol, info sys_name
 =====================  ======================================================================
@@ -67,6 +71,10 @@ TOPICS = (
     "vehicle_attitude_setpoint",
     "vehicle_rates_setpoint",
     "vehicle_status",
+    "actuator_controls_0",  # PX4 before v1.14
+    "vehicle_torque_setpoint",  # v1.14 on, with vehicle_thrust_setpoint
+    "vehicle_thrust_setpoint",
+    "offboard_control_mode",
 )
 
 ARMING_STATE_ARMED = 2  # the same number in every PX4 version's vehicle_status
@@ -437,6 +445,7 @@ class _Parts:
     held: list[Stream] = field(default_factory=list)
     armed: Stream | None = None
     modes: Stream | None = None
+    streaming: Stream | None = None
     sources: dict[str, str] = field(default_factory=dict)
 
 
@@ -540,6 +549,38 @@ def _setpoints(ulog: ULog, parts: _Parts) -> None:
         if rsp is not None:
             parts.held.append(rsp)
             parts.sources["rate_setpoint"] = "vehicle_rates_setpoint"
+
+
+def _actuators(ulog: ULog, parts: _Parts) -> None:
+    """What the attitude and rate loops put out (normalised), and whether an offboard
+    program was streaming setpoints."""
+    if (d := _dataset(ulog, "actuator_controls_0")) is not None:
+        act = _stream(
+            "actuator_controls_0",
+            d,
+            {k: _f(d, f"control[{i}]") for i, k in enumerate(("act_roll", "act_pitch", "act_yaw"))}
+            | {"act_thrust": _f(d, "control[3]")},
+        )
+        if act is not None:
+            parts.held.append(act)
+            parts.sources["actuators"] = "actuator_controls_0"
+    elif (d := _dataset(ulog, "vehicle_torque_setpoint")) is not None:
+        tq = _stream(
+            "vehicle_torque_setpoint",
+            d,
+            {k: _f(d, f"xyz[{i}]") for i, k in enumerate(("act_roll", "act_pitch", "act_yaw"))},
+        )
+        if tq is not None:
+            parts.held.append(tq)
+            parts.sources["actuators"] = "vehicle_torque_setpoint"
+            th = _dataset(ulog, "vehicle_thrust_setpoint")
+            if th is not None and (z := _neg(_f(th, "xyz[2]"))) is not None:  # FRD: up is -z
+                parts.held.append(Stream("vehicle_thrust_setpoint", _time(th), {"act_thrust": z}))
+                parts.sources["actuators"] += "/vehicle_thrust_setpoint"
+    if (d := _dataset(ulog, "offboard_control_mode")) is not None:
+        t = _time(d)
+        parts.streaming = Stream("offboard_control_mode", t, {"on": np.ones(t.size)})
+        parts.sources["streaming"] = "offboard_control_mode"
 
 
 def _status(ulog: ULog, parts: _Parts) -> dict[str, NDArray[Any]] | None:
@@ -655,6 +696,7 @@ def read_ulog(path: str | Path, gap_s: float = 1.0) -> FlightLog:
         _attitude(ulog, parts)
         _altitude(ulog, parts, notes)
         _setpoints(ulog, parts)
+        _actuators(ulog, parts)
         status = _status(ulog, parts)
     vehicle = _vehicle(ulog, status)
     sessions = []
@@ -667,6 +709,7 @@ def read_ulog(path: str | Path, gap_s: float = 1.0) -> FlightLog:
             armed=parts.armed,
             modes=parts.modes,
             mode_name=nav_state_name,
+            streaming=parts.streaming,
             sources=parts.sources,
             gap_s=gap_s,
             damage=damage,

@@ -10,6 +10,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from quadmrac_offboard.common.kinematics import body_to_euler_rates, euler_to_body_rates
 from quadmrac_offboard.control.layout import M_Z, N_MEAS, U_F, U_TX, U_TY, U_TZ
@@ -28,6 +29,49 @@ def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
     m = np.empty(N_MEAS)
     m[:] = (phi, dphi, theta, dth, psi, dpsi, z_up, vz_up)
     return m
+
+
+@njit(cache=True)
+def _measurements_into(
+    roll: np.ndarray,
+    pitch: np.ndarray,
+    yaw: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    z_up: np.ndarray,
+    vz_up: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    for k in range(out.shape[0]):
+        dphi, dth, dpsi = body_to_euler_rates(roll[k], pitch[k], p[k], q[k], r[k])
+        out[k, 0] = roll[k]
+        out[k, 1] = dphi
+        out[k, 2] = pitch[k]
+        out[k, 3] = dth
+        out[k, 4] = yaw[k]
+        out[k, 5] = dpsi
+        out[k, 6] = z_up[k]
+        out[k, 7] = vz_up[k]
+
+
+def measurements(
+    roll: np.ndarray,
+    pitch: np.ndarray,
+    yaw: np.ndarray,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    z_up: np.ndarray,
+    vz_up: np.ndarray,
+) -> np.ndarray:
+    """:func:`measurement` of a whole recorded stream at once (N x N_MEAS, the same
+    numbers: the same compiled conversion per sample), for replaying a log."""
+    cols = [np.ascontiguousarray(a, dtype=np.float64) for a in (roll, pitch, yaw, p, q, r)]
+    zs = [np.ascontiguousarray(a, dtype=np.float64) for a in (z_up, vz_up)]
+    out = np.empty((cols[0].size, N_MEAS))
+    _measurements_into(*cols, *zs, out)
+    return out
 
 
 def rest_state(rest_sum: np.ndarray, rest_n: int, first: np.ndarray) -> np.ndarray:
