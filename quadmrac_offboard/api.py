@@ -79,12 +79,11 @@ def replay(
     reference: str = "auto",
     sysid: int | None = None,
 ) -> ReplayResult:
-    """A recorded flight log through the controller: what it would have commanded."""
-    from quadmrac_offboard.logs.tlog_reader import read_tlog
-    from quadmrac_offboard.replay import replay_records
+    """A recorded flight log (tlog, PX4 ULog or ArduPilot DataFlash, told by its bytes)
+    through the controller: what it would have commanded, session by session."""
+    from quadmrac_offboard.replay import read_any, replay_log
 
-    buf, recs, report = read_tlog(path)
-    return replay_records(_cfg(cfg), buf, recs, report, sysid, None, reference)
+    return replay_log(_cfg(cfg), read_any(path, sysid), None, reference)
 
 
 __all__ = [

@@ -158,7 +158,8 @@ def session_inputs(s: Session) -> SessionInputs:
     if np.isfinite(s.p).any() or np.isfinite(s.q).any() or np.isfinite(s.r).any():
         meas = signals.measurements(s.roll, s.pitch, psi, s.p, s.q, s.r, z, vz)
     else:
-        meas = signals.measurements(s.roll, s.pitch, psi, *np.zeros((3, len(s))), z, vz)
+        zero = np.zeros(len(s))
+        meas = signals.measurements(s.roll, s.pitch, psi, zero, zero, zero, z, vz)
         t = s.t_s
         for k, ang in ((1, s.roll), (3, s.pitch), (5, psi)):
             meas[:, k] = np.gradient(ang, t)

@@ -12,7 +12,7 @@ import argparse
 import logging
 import sys
 
-from quadmrac_offboard.cli import commands
+from quadmrac_offboard.cli import commands, logcmd
 from quadmrac_offboard.cli.checks import positive, seconds
 from quadmrac_offboard.cli.console import setup_logging
 from quadmrac_offboard.common.errors import QuadmracError
@@ -155,6 +155,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--speed", type=positive, default=1.0, help="--stream: X times real time")
     _figures(rp)
     rp.set_defaults(func=commands.replay)
+
+    # quadmrac log info|convert FILE (cli/logcmd.py)
+    lg = sub.add_parser("log", help="a flight log: what it holds (info), its samples as a table")
+    lgs = lg.add_subparsers(dest="log_command", required=True, metavar="SUBCOMMAND")
+    for name, helptext in (
+        ("info", "format, vehicle, duration, sessions, messages/topics and their rates"),
+        ("convert", "attitude, rates, altitude and setpoints in replay's CSV columns"),
+    ):
+        lp = lgs.add_parser(name, parents=[common], help=helptext)
+        lp.add_argument("file", help="tlog, PX4 ULog or ArduPilot DataFlash (told by its bytes)")
+        lp.add_argument("--sysid", type=int, default=None, help="tlog: the vehicle to read")
+        lp.set_defaults(func=getattr(logcmd, name))
+    lgs.choices["info"].add_argument("--json", action="store_true", help="print it as JSON")
+    lgs.choices["convert"].add_argument("--to", required=True, choices=("csv", "parquet"))
+    lgs.choices["convert"].add_argument(
+        "--out", default=None, help="output file (default: FILE's name with .csv/.parquet, here)"
+    )
 
     d = sub.add_parser(
         "demo", parents=[common], help="simulator + controller on loopback: the paper's scenario"

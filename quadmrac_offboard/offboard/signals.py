@@ -67,10 +67,11 @@ def measurements(
 ) -> np.ndarray:
     """:func:`measurement` of a whole recorded stream at once (N x N_MEAS, the same
     numbers: the same compiled conversion per sample), for replaying a log."""
-    cols = [np.ascontiguousarray(a, dtype=np.float64) for a in (roll, pitch, yaw, p, q, r)]
-    zs = [np.ascontiguousarray(a, dtype=np.float64) for a in (z_up, vz_up)]
-    out = np.empty((cols[0].size, N_MEAS))
-    _measurements_into(*cols, *zs, out)
+    c = [
+        np.ascontiguousarray(a, dtype=np.float64) for a in (roll, pitch, yaw, p, q, r, z_up, vz_up)
+    ]
+    out = np.empty((c[0].size, N_MEAS))
+    _measurements_into(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], out)
     return out
 
 
