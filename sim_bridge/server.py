@@ -25,7 +25,7 @@ from typing import Any
 from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
-from quadmrac_offboard.common.tlog import TlogWriter
+from quadmrac_offboard.common.tlog import AnchoredClock, TlogWriter
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
@@ -128,7 +128,10 @@ class SimServer:
         self.bind = bind
         self.remote = remote
         self.clock = clock
-        self.tlog = TlogWriter(tlog) if tlog else None
+        # lockstep: stamped on the simulated clock (wall time at start + time since boot),
+        # so tlog tools show the flight's duration; the wall time goes in the report
+        sim_clock = AnchoredClock(lambda: self.ap.now, "simulated time since boot")
+        self.tlog = TlogWriter(tlog, sim_clock if clock == "lockstep" else None) if tlog else None
         self.truth_path = Path(truth) if truth else None
         if self.truth_path is not None:
             self.ap.truth_log = []
@@ -361,4 +364,5 @@ class SimServer:
             "vehicle_faults": None if self.vehicle_faults is None else self.vehicle_faults.report(),
             "armed": ap.armed,
             "mode": ap.mode_name,
+            "tlog": self.tlog.describe() if self.tlog is not None else None,
         }

@@ -23,7 +23,7 @@ from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.links import LinkSpec, parse_link
-from quadmrac_offboard.common.tlog import TlogWriter
+from quadmrac_offboard.common.tlog import AnchoredClock, TlogWriter
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
@@ -58,7 +58,14 @@ class FlyApp:
         self.codec = MavCodec(
             cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
         )
-        self.tlog = TlogWriter(tlog) if tlog else None
+        # Stamped on the vehicle's clock once an ATTITUDE has given it (wall time then +
+        # vehicle time since): a lockstep flight's tlog shows its real duration, and in
+        # real time the two clocks agree (common/tlog.py: AnchoredClock).
+        vehicle_clock = AnchoredClock(
+            lambda: self.session.vt if self.session.last_att_wall is not None else None,
+            "the vehicle's time since boot (ATTITUDE.time_boot_ms)",
+        )
+        self.tlog = TlogWriter(tlog, vehicle_clock) if tlog else None
         self.tlog_path = str(tlog) if tlog else None
         # With a fault profile, the link faults act on this socket (in-process injection).
         self.endpoint: UdpEndpoint = endpoint_for(link_faults, keep_corrupted=True)
