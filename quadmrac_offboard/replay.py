@@ -514,6 +514,34 @@ def _broken(rows: np.ndarray, t_col: int, period: float) -> np.ndarray:
     return np.insert(rows, jump, np.nan, axis=0)
 
 
+PLOT_BUCKETS = 4000  # a 10-inch figure at 150 dpi is 1500 pixels wide
+
+
+def _envelope(c: dict[str, np.ndarray], buckets: int = PLOT_BUCKETS) -> dict[str, np.ndarray]:
+    """Long traces drawn as their envelope: each of ``buckets`` runs of samples becomes its
+    minimum and maximum (NaN where the run has no value, so gaps stay breaks). At the
+    figure's width this draws what every sample would (spikes kept), and a 10-minute log
+    plots in a fraction of the time."""
+    n = c["t_s"].size
+    k = math.ceil(n / buckets)
+    if k < 3:
+        return c
+    pad = (-n) % k
+    out: dict[str, np.ndarray] = {}
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN run: NaN, on purpose
+        for name, v in c.items():
+            b = np.concatenate((v, np.full(pad, np.nan))).reshape(-1, k)
+            if name == "t_s":
+                lo = hi = np.nanmean(b, axis=1)
+            else:
+                lo, hi = np.nanmin(b, axis=1), np.nanmax(b, axis=1)
+            out[name] = np.column_stack((lo, hi)).ravel()
+    return out
+
+
 def replay_plots(
     rows: np.ndarray,
     out: Path,
@@ -531,7 +559,7 @@ def replay_plots(
         return []
     period = float(np.median(np.diff(rows[:, TR_T]))) if len(rows) > 1 else 0.0
     rows = _broken(rows, TR_T, period)
-    c = {name: rows[:, i] for i, name in enumerate(COLUMNS)}
+    c = _envelope({name: rows[:, i] for i, name in enumerate(COLUMNS)})
     t = c["t_s"]
     xlabel = "replay time (s): the sessions one after another, breaks at gaps"
     starts = (session_starts or [])[1:]
