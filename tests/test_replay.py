@@ -110,6 +110,31 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def test_lockstep_tlogs_carry_the_simulated_clock(flight: Path) -> None:
+    """The demo flies in lockstep, many times faster than real time: both tlogs' record
+    stamps span the vehicle's time (what QGroundControl and pymavlink's tools show), the
+    wall time is in the vehicle's report."""
+    for name in ("vehicle.tlog", "controller.tlog"):
+        a = read_attitude(flight / name)
+        stamps = (a[:, 0] - a[0, 0]) / 1e6
+        boot = (a[:, 1] - a[0, 1]) / 1e3
+        assert np.all(np.diff(stamps) >= 0), name
+        assert np.max(np.abs(stamps - boot)) < 0.01, name  # the controller's lags by < 10 ms
+    rep = json.loads((flight / "vehicle_report.json").read_text())
+    assert rep["tlog"]["stamps"] == "wall clock at start + simulated time since boot"
+    assert rep["tlog"]["stamp_span_s"] == pytest.approx(rep["sim_time_s"], abs=0.01)
+    assert rep["tlog"]["wall_s"] < rep["tlog"]["stamp_span_s"]
+
+
+def test_the_fullest_dialect_agrees_with_common() -> None:
+    from pymavlink.dialects.v20 import common
+
+    from quadmrac_offboard.logs.tlog_reader import CRC_EXTRA
+
+    assert all(CRC_EXTRA[m] == c.crc_extra for m, c in common.mavlink_map.items())
+    assert len(CRC_EXTRA) > len(common.mavlink_map) + 100  # ardupilotmega and the others
+
+
 def test_reader_agrees_with_pymavlink(flight: Path) -> None:
     ours = read_attitude(flight / "vehicle.tlog")
     _, _, rep = read_tlog(flight / "vehicle.tlog")
@@ -169,6 +194,7 @@ def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: P
     res = replay_records(cfg, b2, r2, rep2)
     s = res.summary
     assert 3.5 < s["attitude_rate_hz"] < 4.5 and s["reboots"] == 1
+    assert len(s["sessions"]) == 2 and np.all(np.diff(res.rows[:, 0]) > 0)  # never back
     assert any("indicative only" in w for w in s["warnings"])
     a = np.array(res.rows)
     col = {name: i for i, name in enumerate(COLUMNS)}
