@@ -296,11 +296,10 @@ def _reference_plan(
     src = s.sources.get("attitude_setpoint", "attitude setpoints")
     if not have.any():
         return r, "recorded", f"recorded: {src} has no sample in the session; level throughout"
-    return (
-        r,
-        "recorded",
-        (f"recorded: {src} on {have.mean():.1%} of the samples (level before and where none)"),
-    )
+    if have.all():
+        return r, "recorded", f"recorded: {src}, every sample"
+    missing = int(np.count_nonzero(~have))
+    return r, "recorded", f"recorded: {src}; level on the {missing} samples without one"
 
 
 def replay_log(

@@ -267,3 +267,23 @@ def test_mavlogdump_reads_our_tlogs(flight: Path) -> None:
         n = sum(1 for line in out.stdout.splitlines() if "ATTITUDE" in line)
         ours = read_attitude(flight / name)
         assert n == len(ours) > 1000, (name, n, len(ours))
+
+
+def test_trace_csv_text_is_nine_significant_digits(tmp_path: Path) -> None:
+    """write_trace_csv's one format per row writes what f"{v:.9g}" per value wrote."""
+    import csv
+
+    from quadmrac_offboard.results import write_trace_csv
+
+    rng = np.random.default_rng(5)
+    rows = rng.normal(0, 1e3, (50, 6)) * 10.0 ** rng.integers(-9, 9, (50, 6))
+    rows[0] = [np.nan, np.inf, -np.inf, -0.0, 0.0, 123456789.5]
+    cols = [f"c{i}" for i in range(6)]
+    write_trace_csv(tmp_path / "new.csv", rows, cols)
+    with (tmp_path / "old.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in rows:
+            w.writerow([f"{v:.9g}" for v in row])
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
+

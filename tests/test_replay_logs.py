@@ -196,7 +196,7 @@ def test_real_ulog_fixture_replays(
     assert s["format"] == "ulog" and s["vehicle_type"] == "vtol" and len(s["sessions"]) == 1
     assert s["samples"] == 1297  # 1298 attitude samples, the first before any rates
     assert 204 < s["attitude_rate_hz"] < 205
-    assert s["reference"].startswith("recorded: vehicle_attitude_setpoint.q_d")
+    assert s["reference"] == "recorded: vehicle_attitude_setpoint.q_d, every sample"
     assert s["altitude_source"] == "vehicle_local_position"
     (w,) = s["warnings"]
     assert "VTOL" in w and "not a multirotor" in w and "\n" not in w
