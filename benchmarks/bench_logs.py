@@ -1,4 +1,4 @@
-"""Reading a 10-minute PX4 log: ``read_ulog`` against pyulog alone, side by side.
+"""Reading and replaying a 10-minute PX4 log, side by side with pyulog reading it alone.
 
     python benchmarks/bench_logs.py [FILE.ulg]
 
@@ -8,7 +8,10 @@ vehicle_rates_setpoint at 250 Hz, vehicle_local_position at 50 Hz and vehicle_st
 2 Hz (631 k messages). Each reader runs 5 times, alternating; medians are printed.
 pyulog alone: ``ULog(path, TOPICS)`` (the topic list read_ulog gives it). read_ulog: the
 same pyulog read plus the framing pass (damage, topic census), the conversions and the
-sessions (zero-order holds at every attitude instant).
+sessions (zero-order holds at every attitude instant). replay: ``read_any`` +
+``replay_log`` (demo.toml's controller through every attitude sample, scored and traced),
+what ``quadmrac replay`` computes. The whole command (``run_replay``: that, plus the
+70 MB trace CSV, the summary and three plots) is timed last, 3 runs.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ from pathlib import Path
 import numpy as np
 from pyulog import ULog
 
+from quadmrac_offboard.common.config import bundled_config_path, load_config
 from quadmrac_offboard.logs.ulog import TOPICS, read_ulog
+from quadmrac_offboard.replay import read_any, replay_log, run_replay
 
 REPO = Path(__file__).resolve().parent.parent
 RUNS = 5
@@ -63,7 +68,9 @@ def main() -> None:
         t = time.perf_counter()
         path = write_flight(Path(tmp.name) / "flight.ulg")
         print(f"wrote {path.stat().st_size / 1e6:.1f} MB in {time.perf_counter() - t:.2f} s")
-    ours, theirs = [], []
+    cfg = load_config(bundled_config_path("demo.toml"))
+    replay_log(cfg, read_any(path))  # compile the kernels once, outside the timing
+    ours, theirs, replays = [], [], []
     for _ in range(RUNS):
         t = time.perf_counter()
         u = ULog(str(path), list(TOPICS))
@@ -71,24 +78,35 @@ def main() -> None:
         t = time.perf_counter()
         log = read_ulog(path)
         ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        res = replay_log(cfg, read_any(path))
+        replays.append(time.perf_counter() - t)
     n_att = len(u.get_dataset("vehicle_attitude").data["timestamp"])
     n_msgs = sum(ts.count for ts in log.topics.values())
-    mo, mt = statistics.median(ours), statistics.median(theirs)
     print(
         f"{path}: {n_msgs:,} data messages, {n_att:,} vehicle_attitude, "
-        f"{len(log.sessions)} session(s), {log.duration_s:.0f} s, damage {log.damage}"
+        f"{len(log.sessions)} session(s), {log.duration_s:.0f} s, damage {log.damage}; "
+        f"replayed {res.summary['samples']:,} samples"
     )
-    print(
-        f"pyulog ULog(path, topics): {mt:.3f} s (median of {RUNS}: "
-        + ", ".join(f"{x:.3f}" for x in theirs)
-        + ")"
-    )
-    print(
-        f"read_ulog:                 {mo:.3f} s (median of {RUNS}: "
-        + ", ".join(f"{x:.3f}" for x in ours)
-        + ")"
-    )
-    print(f"read_ulog / pyulog: {mo / mt:.2f}")
+
+    def line(name: str, xs: list[float]) -> float:
+        m = statistics.median(xs)
+        runs = ", ".join(f"{x:.3f}" for x in xs)
+        print(f"{name:<34} {m:.3f} s (median of {len(xs)}: {runs})")
+        return m
+
+    mt = line("pyulog ULog(path, topics):", theirs)
+    mo = line("read_ulog:", ours)
+    mr = line("replay (read_any + replay_log):", replays)
+    with tempfile.TemporaryDirectory() as out:
+        full = []
+        for _ in range(3):
+            t = time.perf_counter()
+            run_replay(cfg, str(path), Path(out), None, False)
+            full.append(time.perf_counter() - t)
+    mf = line("quadmrac replay (CSV, plots too):", full)
+    print(f"read_ulog / pyulog: {mo / mt:.2f}; replay / pyulog: {mr / mt:.2f}; ")
+    print(f"the whole command / pyulog: {mf / mt:.2f}")
     if tmp is not None:
         tmp.cleanup()
 

@@ -358,46 +358,57 @@ def replay_log(
         t_prev: float | None = None
         rest_sum, rest_n = np.zeros(N_MEAS), 0
         armed, streaming = s.armed, s.streaming
+        times = t_s.tolist()  # Python floats: the loop below is per sample
+        ok, on, live = usable.tolist(), armed.tolist(), streaming.tolist()
+        used: list[int] = []  # the samples stepped on, and their sub-steps
+        subs: list[int] = []
         for i in range(n):
-            if not usable[i]:
+            if not ok[i]:
                 score.meas_rejected += 1
                 continue
             m = meas[i]
+            ti = times[i]
             if cp is not None:
-                if not armed[i]:
-                    if streaming[i]:
+                if not on[i]:
+                    if live[i]:
                         rest_sum += m
                         rest_n += 1
                     continue  # before arming there is no flight to command
                 if t0 is None:
-                    t0 = float(t_s[i])
+                    t0 = ti
                     ctrl.reset(signals.rest_state(rest_sum, rest_n, m) if rest_n else m)
-                cp.at(float(t_s[i]) - t0, r4)
+                cp.at(ti - t0, r4)
             else:
                 if t0 is None:
-                    t0 = float(t_s[i])
+                    t0 = ti
                     ctrl.reset(m)
                 r4 = plan[i]  # type: ignore[index]
             sub = 1
             if t_prev is None:
                 dt = period
             else:
-                dt = _us(float(t_s[i]) - t_prev)
+                dt = _us(ti - t_prev)
                 sub = max(1, math.ceil(dt / period - 1e-9))
-            t_prev = float(t_s[i])
+            t_prev = ti
             for _ in range(sub):
                 u = ctrl.step(m, r4, dt / sub)
-            t = _us(float(t_s[i]) - t0)
-            row = score.sample(t, float(t_s[i]), m, r4, u, ctrl.diag, False)
-            row[TR_T] = off + (_us(float(t_s[i]) - float(t_s[0])) if cp is None else t)
-            row[TR_SUBSTEPS] = sub
-            row[TR_REC_SP : TR_REC_SP + 4] = inp.rec_sp[i]
-            row[TR_REC_ACT : TR_REC_ACT + 4] = inp.rec_act[i]
-            done += 1
-            if progress is not None and done % 2000 == 0:
-                progress(done, total)
+            score.sample(_us(ti - t0), ti, m, r4, u, ctrl.diag, False)
+            used.append(i)
+            subs.append(sub)
+            if progress is not None and len(used) % 2000 == 0:
+                progress(done + len(used), total)
+        done += len(used)
         rejected += score.meas_rejected
         arr = score.trace_array()
+        if len(arr):  # what replay adds to the flight's row, for all samples at once
+            at = np.asarray(used)
+            if cp is None:  # on the replay's time axis (config: the flight's, from arming)
+                arr[:, TR_T] = off + np.round((t_s[at] - t_s[0]) * 1e6) / 1e6
+            else:
+                arr[:, TR_T] += off
+            arr[:, TR_SUBSTEPS] = subs
+            arr[:, TR_REC_SP : TR_REC_SP + 4] = inp.rec_sp[at]
+            arr[:, TR_REC_ACT : TR_REC_ACT + 4] = inp.rec_act[at]
         if cp is not None and not len(arr):
             notes.append(f"session {k}: never armed; nothing replayed with --reference config")
         score.metrics[MT_THETA_FINAL : MT_THETA_FINAL + 3] = ctrl.state[S_THETA : S_THETA + 3]
