@@ -314,15 +314,9 @@ def replay_log(
         raise QuadmracError(f"--reference: expected {', '.join(REFERENCES)}, got {reference!r}")
     if not log.sessions:
         what = _ATTITUDE_NAME.get(log.format, "attitude")
-        if (
-            log.format == "tlog"
-            and log.vehicle.sysid is not None
-            and "system" in " ".join(log.notes)
-        ):
-            raise QuadmracError(
-                f"{log.path}: no ATTITUDE from system {log.vehicle.sysid} in the log; "
-                "nothing to replay"
-            )
+        asked = [n.split(":")[0] for n in log.notes if n.startswith("no ATTITUDE from system")]
+        if log.format == "tlog" and asked:  # --sysid named a system that sent none
+            raise QuadmracError(f"{log.path}: {asked[0]} in the log; nothing to replay")
         raise QuadmracError(f"{log.path}: no {what} at all in the log; nothing to replay")
     period = cfg.run.control_period_s
     rates = [session_rate(s) for s in log.sessions]
@@ -700,6 +694,12 @@ def stream(
     once, without waiting."""
     if not speed > 0:
         raise QuadmracError(f"--speed must be > 0, got {speed}")
+    from quadmrac_offboard.logs.detect import detect_format
+
+    kind = detect_format(path)
+    if kind in ("ulog", "dataflash"):  # frames to re-send exist only in a tlog
+        what = "a PX4 ULog" if kind == "ulog" else "an ArduPilot DataFlash log"
+        raise QuadmracError(f"{path}: is {what}; --stream re-sends a tlog's MAVLink frames")
     buf, recs, report = read_tlog(path)
     vehicle = choose_vehicle(buf, recs, sysid)
     if vehicle is None:

@@ -30,6 +30,7 @@ from quadmrac_offboard.replay import (
     read_any,
     replay_log,
     session_inputs,
+    stream,
     unwrap_heading,
 )
 from tests.log_writers import vehicle_attitude, write_dataflash, write_ulog
@@ -329,6 +330,10 @@ def test_format_told_by_the_bytes(tmp_path: Path) -> None:
         out = tmp_path / f"o_{fmt}"
         assert main(["replay", str(p), "--out", str(out), "-q"]) == 0
         assert json.loads((out / "replay_summary.json").read_text())["format"] == fmt
+    with pytest.raises(QuadmracError, match=r"looks\.tlog: is a PX4 ULog; --stream re-sends"):
+        stream(str(ulg), ("127.0.0.1", 9), 1.0, None, True)
+    with pytest.raises(QuadmracError, match="no ATTITUDE from system 7 in the log"):
+        replay_log(load_config(bundled_config_path("demo.toml")), read_any(tl, sysid=7))
     junk = tmp_path / "junk.ulg"
     junk.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(200))
     with pytest.raises(QuadmracError, match=r"junk\.ulg: not a ULog, DataFlash or tlog"):
