@@ -518,14 +518,15 @@ def _broken(rows: np.ndarray, t_col: int, period: float) -> np.ndarray:
     return np.insert(rows, jump, np.nan, axis=0)
 
 
-PLOT_BUCKETS = 4000  # a 10-inch figure at 150 dpi is 1500 pixels wide
+PLOT_WIDTH_IN = 10.0  # the replay figures' width
 
 
-def _envelope(c: dict[str, np.ndarray], buckets: int = PLOT_BUCKETS) -> dict[str, np.ndarray]:
-    """Long traces drawn as their envelope: each of ``buckets`` runs of samples becomes its
-    minimum and maximum (NaN where the run has no value, so gaps stay breaks). At the
-    figure's width this draws what every sample would (spikes kept), and a 10-minute log
-    plots in a fraction of the time."""
+def _envelope(c: dict[str, np.ndarray], buckets: int) -> dict[str, np.ndarray]:
+    """Long traces drawn as their envelope: each of ``buckets`` runs of samples (one per
+    pixel column of the figure) becomes its minimum and maximum (NaN where the run has no
+    value, so gaps stay breaks). At the figure's width this draws what every sample would
+    (spikes kept); Agg's time goes with the vertices, so a 10-minute log plots in a
+    fraction of the time."""
     n = c["t_s"].size
     k = math.ceil(n / buckets)
     if k < 3:
@@ -563,7 +564,7 @@ def replay_plots(
         return []
     period = float(np.median(np.diff(rows[:, TR_T]))) if len(rows) > 1 else 0.0
     rows = _broken(rows, TR_T, period)
-    c = _envelope({name: rows[:, i] for i, name in enumerate(COLUMNS)})
+    c = _envelope({n: rows[:, i] for i, n in enumerate(COLUMNS)}, int(PLOT_WIDTH_IN * dpi))
     t = c["t_s"]
     xlabel = "replay time (s): the sessions one after another, breaks at gaps"
     starts = (session_starts or [])[1:]
@@ -573,7 +574,7 @@ def replay_plots(
             ax.axvline(x, color="0.6", lw=0.6, ls="-.")
 
     files = []
-    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig, ax = plt.subplots(3, 1, figsize=(PLOT_WIDTH_IN, 8), sharex=True)
     for i, (name, ang) in enumerate((("roll", "phi"), ("pitch", "theta"), ("yaw", "psi"))):
         ax[i].plot(t, c[ang], lw=0.6, color="0.5", label="recorded attitude")
         ax[i].plot(t, c[f"xm_{name}"], lw=1.0, label=r"MRAC reference model $x_m$")
@@ -591,7 +592,7 @@ def replay_plots(
     fig.suptitle("Replay: recorded attitude and the MRAC's reference (yaw unwrapped)")
     files.append(_save(fig, out / f"replay_attitude.{fmt}", dpi))
 
-    fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig, ax = plt.subplots(3, 1, figsize=(PLOT_WIDTH_IN, 8), sharex=True)
     for i in range(3):
         ax[i].plot(t, c[("u_tx", "u_ty", "u_tz")[i]], lw=0.8, label="MRAC command")
         rec = c[f"rec_act_{i}"]
