@@ -41,6 +41,7 @@ replay warns (``--strict`` refuses). A vehicle that is not a multirotor is warne
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -521,30 +522,36 @@ def _broken(rows: np.ndarray, t_col: int, period: float) -> np.ndarray:
 PLOT_WIDTH_IN = 10.0  # the replay figures' width
 
 
-def _envelope(c: dict[str, np.ndarray], buckets: int) -> dict[str, np.ndarray]:
-    """Long traces drawn as their envelope: each of ``buckets`` runs of samples (one per
-    pixel column of the figure) becomes its minimum and maximum (NaN where the run has no
-    value, so gaps stay breaks). At the figure's width this draws what every sample would
+def _envelope(rows: np.ndarray, buckets: int) -> np.ndarray:
+    """Long traces drawn as their envelope: each run of samples (``buckets`` of them, one
+    per pixel column of the figure) becomes two rows, its minimum and maximum (NaN where
+    the run has no value). At the figure's width this draws what every sample would
     (spikes kept); Agg's time goes with the vertices, so a 10-minute log plots in a
-    fraction of the time."""
-    n = c["t_s"].size
-    k = math.ceil(n / buckets)
-    if k < 3:
-        return c
-    pad = (-n) % k
-    out: dict[str, np.ndarray] = {}
+    fraction of the time. The NaN rows that break lines (:func:`_broken`) are kept: each
+    stretch between them is reduced on its own."""
+    n = len(rows)
+    if n < 3 * buckets:
+        return rows
+    breaks = np.flatnonzero(np.isnan(rows[:, TR_T]))
+    parts: list[np.ndarray] = []
     import warnings
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN run: NaN, on purpose
-        for name, v in c.items():
-            b = np.concatenate((v, np.full(pad, np.nan))).reshape(-1, k)
-            if name == "t_s":
-                lo = hi = np.nanmean(b, axis=1)
-            else:
-                lo, hi = np.nanmin(b, axis=1), np.nanmax(b, axis=1)
-            out[name] = np.column_stack((lo, hi)).ravel()
-    return out
+    for lo, hi in itertools.pairwise([-1, *breaks.tolist(), n]):
+        seg = rows[lo + 1 : hi]
+        if len(seg):
+            k = max(1, math.ceil(n / buckets))
+            pad = (-len(seg)) % k
+            b = np.concatenate((seg, np.full((pad, seg.shape[1]), np.nan))).reshape(
+                -1, k, seg.shape[1]
+            )
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN run: NaN
+                two = np.stack((np.nanmin(b, axis=1), np.nanmax(b, axis=1)), axis=1)
+                two[:, :, TR_T] = np.nanmean(b[:, :, TR_T], axis=1)[:, None]
+            parts.append(two.reshape(-1, seg.shape[1]))
+        if hi < n:
+            parts.append(rows[hi : hi + 1])  # the break itself
+    return np.concatenate(parts)
 
 
 def replay_plots(
@@ -563,8 +570,8 @@ def replay_plots(
     if not len(rows):
         return []
     period = float(np.median(np.diff(rows[:, TR_T]))) if len(rows) > 1 else 0.0
-    rows = _broken(rows, TR_T, period)
-    c = _envelope({n: rows[:, i] for i, n in enumerate(COLUMNS)}, int(PLOT_WIDTH_IN * dpi))
+    rows = _envelope(_broken(rows, TR_T, period), int(PLOT_WIDTH_IN * dpi))
+    c = {name: rows[:, i] for i, name in enumerate(COLUMNS)}
     t = c["t_s"]
     xlabel = "replay time (s): the sessions one after another, breaks at gaps"
     starts = (session_starts or [])[1:]

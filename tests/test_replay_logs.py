@@ -27,6 +27,7 @@ from quadmrac_offboard.offboard import signals
 from quadmrac_offboard.replay import (
     COLUMNS,
     _broken,
+    _envelope,
     read_any,
     replay_log,
     session_inputs,
@@ -280,6 +281,11 @@ def test_sessions_replayed_on_their_own_and_never_back(
     assert second[0, COL["xm_roll"]] == pytest.approx(second[0, COL["phi"]], abs=0.05)
     broken = _broken(res.rows, TR_T, 0.004)
     assert len(broken) == len(res.rows) + 1 and np.isnan(broken[999, TR_T])
+    env = _envelope(broken, 100)  # drawn as an envelope, the break stays
+    assert len(env) < len(broken) // 3 and np.isnan(env[:, TR_T]).sum() == 1
+    i = int(np.flatnonzero(np.isnan(env[:, TR_T]))[0])
+    assert env[i - 1, TR_T] < t[998] + 1e-9 and env[i + 1, TR_T] > t[999] - 1e-9
+    assert np.nanmax(env[:, COL["phi"]]) == res.rows[:, COL["phi"]].max()  # peaks kept
 
     f = Flight(n=1000)
     keep = np.ones(1000, bool)
