@@ -189,6 +189,13 @@ def _actuators(data: np.ndarray) -> dict[str, F64]:
     return {k: c[:, i] for i, k in enumerate(("act_roll", "act_pitch", "act_yaw", "act_thrust"))}
 
 
+def _armed(base_mode: np.ndarray) -> F64:
+    """1.0 where a heartbeat says armed: the flight's own test, once per value seen."""
+    values, inverse = np.unique(base_mode, return_inverse=True)
+    armed = [px4.is_armed(SimpleNamespace(base_mode=int(v))) for v in values.tolist()]
+    return np.asarray(armed, dtype=np.float64)[inverse]
+
+
 def _mode_namer(autopilot: int | None, mav_type: int | None) -> Any:
     if autopilot == D.MAV_AUTOPILOT_PX4:
         return lambda c: px4.mode_name(px4.mode_of(c))
@@ -403,7 +410,7 @@ def tlog_flightlog(
         "HEARTBEAT",
         hb_pos,
         {
-            "armed": ((hb["base_mode"].astype(np.int64) & px4.ARMED) != 0).astype(np.float64),
+            "armed": _armed(hb["base_mode"]),
             "mode": hb["custom_mode"].astype(np.float64),
         },
     )
