@@ -110,6 +110,31 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def test_lockstep_tlogs_carry_the_simulated_clock(flight: Path) -> None:
+    """The demo flies in lockstep, many times faster than real time: both tlogs' record
+    stamps span the vehicle's time (what QGroundControl and pymavlink's tools show), the
+    wall time is in the vehicle's report."""
+    for name in ("vehicle.tlog", "controller.tlog"):
+        a = read_attitude(flight / name)
+        stamps = (a[:, 0] - a[0, 0]) / 1e6
+        boot = (a[:, 1] - a[0, 1]) / 1e3
+        assert np.all(np.diff(stamps) >= 0), name
+        assert np.max(np.abs(stamps - boot)) < 0.01, name  # the controller's lags by < 10 ms
+    rep = json.loads((flight / "vehicle_report.json").read_text())
+    assert rep["tlog"]["stamps"] == "wall clock at start + simulated time since boot"
+    assert rep["tlog"]["stamp_span_s"] == pytest.approx(rep["sim_time_s"], abs=0.01)
+    assert rep["tlog"]["wall_s"] > 0  # the wall time beside (lockstep speed varies with load)
+
+
+def test_the_fullest_dialect_agrees_with_common() -> None:
+    from pymavlink.dialects.v20 import common
+
+    from quadmrac_offboard.logs.tlog_reader import CRC_EXTRA
+
+    assert all(CRC_EXTRA[m] == c.crc_extra for m, c in common.mavlink_map.items())
+    assert len(CRC_EXTRA) > len(common.mavlink_map) + 100  # ardupilotmega and the others
+
+
 def test_reader_agrees_with_pymavlink(flight: Path) -> None:
     ours = read_attitude(flight / "vehicle.tlog")
     _, _, rep = read_tlog(flight / "vehicle.tlog")
@@ -169,7 +194,8 @@ def test_low_rate_log_is_sub_stepped_and_reboot_resets(flight: Path, tmp_path: P
     res = replay_records(cfg, b2, r2, rep2)
     s = res.summary
     assert 3.5 < s["attitude_rate_hz"] < 4.5 and s["reboots"] == 1
-    assert any("indicative only" in n for n in s["notes"])
+    assert len(s["sessions"]) == 2 and np.all(np.diff(res.rows[:, 0]) > 0)  # never back
+    assert any("indicative only" in w for w in s["warnings"])
     a = np.array(res.rows)
     col = {name: i for i, name in enumerate(COLUMNS)}
     assert a[:, col["substeps"]].max() >= 60  # 250 ms cut into 4 ms steps
@@ -241,3 +267,23 @@ def test_mavlogdump_reads_our_tlogs(flight: Path) -> None:
         n = sum(1 for line in out.stdout.splitlines() if "ATTITUDE" in line)
         ours = read_attitude(flight / name)
         assert n == len(ours) > 1000, (name, n, len(ours))
+
+
+def test_trace_csv_text_is_nine_significant_digits(tmp_path: Path) -> None:
+    """write_trace_csv's one format per row writes what f"{v:.9g}" per value wrote."""
+    import csv
+
+    from quadmrac_offboard.results import write_trace_csv
+
+    rng = np.random.default_rng(5)
+    rows = rng.normal(0, 1e3, (50, 6)) * 10.0 ** rng.integers(-9, 9, (50, 6))
+    rows[0] = [np.nan, np.inf, -np.inf, -0.0, 0.0, 123456789.5]
+    cols = [f"c{i}" for i in range(6)]
+    write_trace_csv(tmp_path / "new.csv", rows, cols)
+    with (tmp_path / "old.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in rows:
+            w.writerow([f"{v:.9g}" for v in row])
+    assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
+

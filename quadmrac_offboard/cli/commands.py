@@ -426,6 +426,7 @@ def replay(args: argparse.Namespace) -> int:
         args.reference,
         fmt=args.format,
         dpi=args.dpi,
+        strict=args.strict,
     )
 
 
