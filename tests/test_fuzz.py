@@ -2,11 +2,12 @@
 dialect, NaN, Inf, boundaries, truncated payloads), fed to the codec, the tlog reader and
 both state machines (the controller's session and the vehicle's autopilot). Nothing may
 raise, and nothing out of range may go on the wire. The default run tries a few hundred
-cases per target; the slow run 50 000 per target (150 000 in all)."""
+cases per target (hypothesis); the slow run draws 255 000 cases in all from a seeded generator."""
 
 from __future__ import annotations
 
 import math
+import re
 import struct
 from typing import Any
 
@@ -29,7 +30,6 @@ READ_BY_SESSION = [
     for i in (0, 20, 21, 23, 30, 32, 77, 148, 253)  # what the session decodes
 ]
 SPECIAL = [0.0, -0.0, math.nan, math.inf, -math.inf, 1e38, -1e38, 1e-45, 3.4e38]
-SLOW = settings(max_examples=50_000, deadline=None, suppress_health_check=list(HealthCheck))
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
 
 
@@ -50,8 +50,6 @@ def payloads(draw: st.DrawFn, cls: Any) -> bytes:
     if draw(st.booleans()):
         return draw(st.binary(min_size=0, max_size=size))
     fmt = cls.unpacker.format
-    import re
-
     parts = re.findall(r"(\d*)([a-zA-Z])", fmt[1:])
     vals: list[Any] = []
     for count, code in parts:
@@ -169,28 +167,91 @@ def test_the_vehicle_takes_anything(data: list[bytes]) -> None:
 
 
 # ------------------------------------------------------------------ the long run
-@pytest.mark.slow
-@SLOW
-@given(st.lists(frames(CLASSES), min_size=1, max_size=8), st.integers(0, 400))
-def test_codec_takes_anything_long(data: list[bytes], cut: int) -> None:
-    _codec_case(data, cut)
+# Hypothesis costs ~15 ms a case; the long run draws the same kinds of frames from a
+# seeded numpy generator instead, so 100 000 cases per target fit in minutes.
+LONG_CASES = 100_000
+
+
+def _np_payload(rng: np.random.Generator, cls: Any) -> bytes:
+    size = cls.unpacker.size
+    if rng.random() < 0.5:
+        return rng.bytes(int(rng.integers(0, size + 1)))
+    vals: list[Any] = []
+    for count, code in re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format[1:]):
+        n = int(count) if count else 1
+        if code == "s":
+            vals.append(rng.bytes(int(rng.integers(0, n + 1))))
+            continue
+        for _ in range(n):
+            if code in "fd":
+                vals.append(
+                    SPECIAL[int(rng.integers(len(SPECIAL)))]
+                    if rng.random() < 0.5
+                    else float(np.float32(rng.standard_normal() * 10.0 ** rng.integers(-3, 6)))
+                )
+            else:
+                bits = struct.calcsize(code) * 8
+                lo, hi = (
+                    (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1)
+                    if code.islower()
+                    else (0, 2**bits - 1)
+                )
+                r = rng.random()
+                vals.append(
+                    (lo, hi, 0, 1)[int(rng.integers(4))]
+                    if r < 0.5
+                    else int(rng.integers(lo, hi, endpoint=True, dtype=np.int64))
+                    if bits < 64
+                    else int(rng.integers(0, 2**62)) * (1 if code.isupper() else -1)
+                )
+    return bytes(struct.pack(cls.unpacker.format, *vals))
+
+
+def _np_frames(
+    rng: np.random.Generator, classes: list[Any], n: int, ids: tuple[int, int] | None = None
+) -> list[bytes]:
+    out = []
+    for _ in range(n):
+        cls = classes[int(rng.integers(len(classes)))]
+        sysid, compid = ids if ids is not None else (int(rng.integers(256)), int(rng.integers(256)))
+        out.append(frame(cls, _np_payload(rng, cls), sysid, compid, int(rng.integers(256))))
+    return out
 
 
 @pytest.mark.slow
-@SLOW
-@given(
-    st.lists(frames(READ_BY_SESSION, (1, 1)) | frames(READ_BY_SESSION), min_size=1, max_size=40),
-    st.lists(st.floats(0, 100), min_size=40, max_size=40).map(sorted),
-)
-def test_the_session_takes_anything_long(data: list[bytes], walls: list[float]) -> None:
-    _session_case(data, walls)
+def test_codec_takes_anything_long() -> None:
+    rng = np.random.default_rng(19_001)
+    for _ in range(LONG_CASES):
+        _codec_case(_np_frames(rng, CLASSES, int(rng.integers(1, 9))), int(rng.integers(0, 401)))
 
 
 @pytest.mark.slow
-@SLOW
-@given(st.lists(frames(CLASSES, (255, 190)), min_size=1, max_size=10))
-def test_the_vehicle_takes_anything_long(data: list[bytes]) -> None:
-    _autopilot_case(data)
+def test_tlog_reader_takes_anything_long(tmp_path: Any) -> None:
+    """Fewer cases: each one is a file on disk."""
+    rng = np.random.default_rng(19_002)
+    for _ in range(LONG_CASES // 20):
+        data = _np_frames(rng, CLASSES, int(rng.integers(1, 7)))
+        _tlog_case(tmp_path, data, rng.bytes(int(rng.integers(0, 65))))
+
+
+@pytest.mark.slow
+def test_the_session_takes_anything_long() -> None:
+    """Half as many: each case is a fresh session (most of its cost)."""
+    rng = np.random.default_rng(19_003)
+    for _ in range(LONG_CASES // 2):
+        n = int(rng.integers(1, 41))
+        data = [
+            _np_frames(rng, READ_BY_SESSION, 1, (1, 1) if rng.random() < 0.5 else None)[0]
+            for _ in range(n)
+        ]
+        _session_case(data, sorted(rng.uniform(0, 100, 40).tolist()))
+
+
+@pytest.mark.slow
+def test_the_vehicle_takes_anything_long() -> None:
+    rng = np.random.default_rng(19_004)
+    for _ in range(LONG_CASES):
+        _autopilot_case(_np_frames(rng, CLASSES, int(rng.integers(1, 11)), (255, 190)))
 
 
 def test_a_frame_of_every_message_decodes_or_is_counted() -> None:
