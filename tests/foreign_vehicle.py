@@ -79,11 +79,25 @@ MAV_TYPE_QUADROTOR = 2
 AUTOPILOT_PX4, AUTOPILOT_ARDUPILOT = 12, 3
 RESULT_ACCEPTED, RESULT_TEMP_REJECTED, RESULT_DENIED = 0, 1, 2
 RESULT_UNSUPPORTED, RESULT_FAILED = 3, 4
-RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
-                4: "FAILED", 5: "IN_PROGRESS"}
-CMD_NAMES = {400: "COMPONENT_ARM_DISARM", 176: "DO_SET_MODE", 511: "SET_MESSAGE_INTERVAL",
-             512: "REQUEST_MESSAGE", 520: "REQUEST_AUTOPILOT_CAPABILITIES", 21: "NAV_LAND",
-             20: "NAV_RETURN_TO_LAUNCH", 22: "NAV_TAKEOFF", 11: "SET_MODE (message)"}
+RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+}
+CMD_NAMES = {
+    400: "COMPONENT_ARM_DISARM",
+    176: "DO_SET_MODE",
+    511: "SET_MESSAGE_INTERVAL",
+    512: "REQUEST_MESSAGE",
+    520: "REQUEST_AUTOPILOT_CAPABILITIES",
+    21: "NAV_LAND",
+    20: "NAV_RETURN_TO_LAUNCH",
+    22: "NAV_TAKEOFF",
+    11: "SET_MODE (message)",
+}
 # Commands MAVSDK's server side answers itself in this configuration (the vehicle only
 # watches them): telemetry_server 511, the server component 512 and 520.
 MAVSDK_ANSWERS = frozenset({511, 512, 520})
@@ -95,26 +109,63 @@ ARDUCOPTER_VERSION = (4, 5, 7, 255)
 # ---------------------------------------------------------------- modes
 # PX4: name -> (main, sub); custom_mode = main << 16 | sub << 24.
 PX4_MODES: dict[str, tuple[int, int]] = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "MISSION": (4, 4),
-    "HOLD": (4, 3), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2), "ACRO": (5, 0),
-    "OFFBOARD": (6, 0), "STAB": (7, 0), "TERMINATION": (10, 0),
+    "MANUAL": (1, 0),
+    "ALTCTL": (2, 0),
+    "POSCTL": (3, 0),
+    "MISSION": (4, 4),
+    "HOLD": (4, 3),
+    "RTL": (4, 5),
+    "LAND": (4, 6),
+    "TAKEOFF": (4, 2),
+    "ACRO": (5, 0),
+    "OFFBOARD": (6, 0),
+    "STAB": (7, 0),
+    "TERMINATION": (10, 0),
 }
 PX4_AUTO_SUBS = {2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND"}
 PX4_MAINS = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 5: "ACRO", 6: "OFFBOARD", 7: "STAB"}
 PX4_PREVENT_ARMING = frozenset({"RTL", "LAND", "TERMINATION"})
 PX4_NEEDS_MANUAL = frozenset({"MANUAL", "ALTCTL", "POSCTL", "ACRO", "STAB"})
 # ArduCopter mode numbers (custom_mode is the number itself).
-APM_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER",
-             6: "RTL", 7: "CIRCLE", 9: "LAND", 16: "POSHOLD", 17: "BRAKE", 20: "GUIDED_NOGPS"}
-APM_ARMABLE = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD",
-                         "BRAKE", "GUIDED_NOGPS"})
+APM_MODES = {
+    0: "STABILIZE",
+    1: "ACRO",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    7: "CIRCLE",
+    9: "LAND",
+    16: "POSHOLD",
+    17: "BRAKE",
+    20: "GUIDED_NOGPS",
+}
+APM_ARMABLE = frozenset(
+    {"STABILIZE", "ACRO", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD", "BRAKE", "GUIDED_NOGPS"}
+)
 # What the body does in a mode (outside an offboard/guided setpoint stream).
 BEHAVIOUR = {
-    "HOLD": "hold", "POSCTL": "hold", "ALTCTL": "hold", "MANUAL": "hold", "STAB": "hold",
-    "ACRO": "hold", "MISSION": "hold", "TAKEOFF": "takeoff", "LAND": "land", "RTL": "rtl",
-    "OFFBOARD": "offboard", "TERMINATION": "off",
-    "STABILIZE": "off", "ALT_HOLD": "hold", "AUTO": "hold", "GUIDED": "offboard",
-    "LOITER": "hold", "CIRCLE": "hold", "POSHOLD": "hold", "BRAKE": "hold",
+    "HOLD": "hold",
+    "POSCTL": "hold",
+    "ALTCTL": "hold",
+    "MANUAL": "hold",
+    "STAB": "hold",
+    "ACRO": "hold",
+    "MISSION": "hold",
+    "TAKEOFF": "takeoff",
+    "LAND": "land",
+    "RTL": "rtl",
+    "OFFBOARD": "offboard",
+    "TERMINATION": "off",
+    "STABILIZE": "off",
+    "ALT_HOLD": "hold",
+    "AUTO": "hold",
+    "GUIDED": "offboard",
+    "LOITER": "hold",
+    "CIRCLE": "hold",
+    "POSHOLD": "hold",
+    "BRAKE": "hold",
     "GUIDED_NOGPS": "offboard",
 }
 
@@ -123,22 +174,26 @@ BEHAVIOUR = {
 def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = a
     w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])
+    return np.array(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ]
+    )
 
 
 def quat_to_rot(q: np.ndarray) -> np.ndarray:
     """Body FRD -> NED rotation matrix of a unit quaternion (w, x, y, z)."""
     w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def quat_to_euler(q: np.ndarray) -> tuple[float, float, float]:
@@ -153,12 +208,14 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
     cr, sr = math.cos(roll / 2), math.sin(roll / 2)
     cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return np.array([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def attitude_rates(q: np.ndarray, q_sp: np.ndarray, gains: np.ndarray) -> np.ndarray:
@@ -199,7 +256,10 @@ class PlantParams:
     rate_tau_s: tuple[float, float, float] = (0.03, 0.03, 0.06)  # first-order rate loop
     thrust_tau_s: float = 0.02  # motor lag
     rate_max_rad_s: tuple[float, float, float] = (
-        math.radians(220), math.radians(220), math.radians(200))
+        math.radians(220),
+        math.radians(220),
+        math.radians(200),
+    )
     drag_per_s: float = 0.1  # linear translational drag
 
     @property
@@ -332,9 +392,16 @@ class Report:
             last["min_thrust"] = min(last["min_thrust"], round(thrust, 4))
             last["max_altitude_m"] = max(last["max_altitude_m"], round(alt, 3))
         else:
-            self.low_thrust.append({"t_start_s": round(t, 3), "t_end_s": round(t, 3),
-                                    "count": 1, "min_thrust": round(thrust, 4),
-                                    "max_altitude_m": round(alt, 3), "applied": applied})
+            self.low_thrust.append(
+                {
+                    "t_start_s": round(t, 3),
+                    "t_end_s": round(t, 3),
+                    "count": 1,
+                    "min_thrust": round(thrust, 4),
+                    "max_altitude_m": round(alt, 3),
+                    "applied": applied,
+                }
+            )
 
 
 # ---------------------------------------------------------------- transport
@@ -347,23 +414,35 @@ def _mav_frames(buf: bytes) -> list[tuple[int, int, int, bytes, bytes]]:
             n, incompat = buf[i + 1], buf[i + 2]
             end = i + 10 + n + 2 + (13 if incompat & 1 else 0)
             msgid = buf[i + 7] | buf[i + 8] << 8 | buf[i + 9] << 16
-            out.append((msgid, buf[i + 5], buf[i + 6], buf[i + 10:i + 10 + n], buf[i:end]))
+            out.append((msgid, buf[i + 5], buf[i + 6], buf[i + 10 : i + 10 + n], buf[i:end]))
             i = end
         elif buf[i] == 0xFE and i + 6 <= len(buf):
             n = buf[i + 1]
             end = i + 6 + n + 2
-            out.append((buf[i + 5], buf[i + 3], buf[i + 4], buf[i + 6:i + 6 + n], buf[i:end]))
+            out.append((buf[i + 5], buf[i + 3], buf[i + 4], buf[i + 6 : i + 6 + n], buf[i:end]))
             i = end
         else:
             i += 1
     return out
 
 
-MSG_NAMES = {0: "HEARTBEAT", 1: "SYS_STATUS", 4: "PING", 22: "PARAM_VALUE", 30: "ATTITUDE",
-             31: "ATTITUDE_QUATERNION", 32: "LOCAL_POSITION_NED", 33: "GLOBAL_POSITION_INT",
-             77: "COMMAND_ACK", 111: "TIMESYNC", 148: "AUTOPILOT_VERSION",
-             242: "HOME_POSITION", 245: "EXTENDED_SYS_STATE", 253: "STATUSTEXT",
-             300: "PROTOCOL_VERSION"}
+MSG_NAMES = {
+    0: "HEARTBEAT",
+    1: "SYS_STATUS",
+    4: "PING",
+    22: "PARAM_VALUE",
+    30: "ATTITUDE",
+    31: "ATTITUDE_QUATERNION",
+    32: "LOCAL_POSITION_NED",
+    33: "GLOBAL_POSITION_INT",
+    77: "COMMAND_ACK",
+    111: "TIMESYNC",
+    148: "AUTOPILOT_VERSION",
+    242: "HOME_POSITION",
+    245: "EXTENDED_SYS_STATE",
+    253: "STATUSTEXT",
+    300: "PROTOCOL_VERSION",
+}
 
 
 class RawUdpTransport:
@@ -372,8 +451,9 @@ class RawUdpTransport:
     inspected (counted, COMMAND_ACKs logged) and MAVSDK's own HEARTBEAT and AUTOPILOT_VERSION
     (which misidentify the vehicle, see the module docstring) are dropped."""
 
-    def __init__(self, mavsdk: Mavsdk, opts: Options, report: Report, clock: Any,
-                 autopilot_id: int) -> None:
+    def __init__(
+        self, mavsdk: Mavsdk, opts: Options, report: Report, clock: Any, autopilot_id: int
+    ) -> None:
         self.mavsdk = mavsdk
         self.report = report
         self.clock = clock
@@ -410,8 +490,11 @@ class RawUdpTransport:
                 key = f"{addr[0]}:{addr[1]}"
                 if key not in self.report.peers:
                     self.report.peers.append(key)
-                self.report.odd("second_peer", f"datagram from a second address {key} "
-                                "(PX4 keeps its first partner)", self.clock())
+                self.report.odd(
+                    "second_peer",
+                    f"datagram from a second address {key} (PX4 keeps its first partner)",
+                    self.clock(),
+                )
             self.mavsdk.pass_received_raw_bytes(data)
 
     def _on_outgoing(self, data: bytes) -> None:
@@ -422,15 +505,17 @@ class RawUdpTransport:
             if msgid == 0 and compid == COMPID:
                 autopilot = payload[5] if len(payload) > 5 else 0
                 if autopilot != self.autopilot_id:
-                    self.report.mavsdk_dropped["HEARTBEAT (MAVSDK's own, autopilot "
-                                               f"{autopilot})"] += 1
+                    self.report.mavsdk_dropped[
+                        f"HEARTBEAT (MAVSDK's own, autopilot {autopilot})"
+                    ] += 1
                     continue
             if msgid == 148:
                 pl = payload + bytes(max(0, 20 - len(payload)))
                 (fsw,) = struct.unpack_from("<I", pl, 16)
                 if fsw == 0:
-                    self.report.mavsdk_dropped["AUTOPILOT_VERSION (MAVSDK's own, "
-                                               "flight_sw_version 0)"] += 1
+                    self.report.mavsdk_dropped[
+                        "AUTOPILOT_VERSION (MAVSDK's own, flight_sw_version 0)"
+                    ] += 1
                     continue
             if msgid == 77:
                 pl = payload + bytes(max(0, 10 - len(payload)))
@@ -481,13 +566,25 @@ class ForeignVehicle:
         self.thrust_cmd = 0.0
         self.rate_sp = np.zeros(3)
         self.takeoff_alt_m = 2.5
-        self.params_f = {"COM_OF_LOSS_T": 1.0, "COM_DISARM_LAND": 2.0,
-                         "COM_DISARM_PRFLT": 10.0, "MPC_THR_HOVER": 0.5,
-                         "MPC_LAND_SPEED": 0.7, "MPC_THR_MIN": 0.12, "MIS_TAKEOFF_ALT": 2.5,
-                         "LNDMC_TRIG_TIME": 1.0, "MC_ROLL_P": 6.5, "MC_PITCH_P": 6.5,
-                         "MC_YAW_P": 2.8}
-        self.params_i = {"COM_OBL_RC_ACT": 0, "MAV_SYS_ID": SYSID, "MAV_TYPE": 2,
-                         "SYS_AUTOSTART": 4001}
+        self.params_f = {
+            "COM_OF_LOSS_T": 1.0,
+            "COM_DISARM_LAND": 2.0,
+            "COM_DISARM_PRFLT": 10.0,
+            "MPC_THR_HOVER": 0.5,
+            "MPC_LAND_SPEED": 0.7,
+            "MPC_THR_MIN": 0.12,
+            "MIS_TAKEOFF_ALT": 2.5,
+            "LNDMC_TRIG_TIME": 1.0,
+            "MC_ROLL_P": 6.5,
+            "MC_PITCH_P": 6.5,
+            "MC_YAW_P": 2.8,
+        }
+        self.params_i = {
+            "COM_OBL_RC_ACT": 0,
+            "MAV_SYS_ID": SYSID,
+            "MAV_TYPE": 2,
+            "SYS_AUTOSTART": 4001,
+        }
         self.streams: dict[str, float] = {}  # name -> interval (s); 0 = off
         self.stream_next: dict[str, float] = {}
         self._default_streams()
@@ -522,28 +619,40 @@ class ForeignVehicle:
             for k, iv in self.params_i.items():
                 self.params.provide_param_int(k, iv)
             self.params.subscribe_changed_param_float(
-                lambda p, _u: self.inbox.put(("param", (p.name, float(p.value)))))
+                lambda p, _u: self.inbox.put(("param", (p.name, float(p.value))))
+            )
             self.params.subscribe_changed_param_int(
-                lambda p, _u: self.inbox.put(("param", (p.name, int(p.value)))))
+                lambda p, _u: self.inbox.put(("param", (p.name, int(p.value))))
+            )
         self.direct.subscribe_message("", self._on_message)
         for cmd in OWNED_COMMANDS:
             self.direct.subscribe_command(cmd, self._on_command)
 
     def _on_message(self, msg: MavlinkMessage, _ud: Any) -> None:
-        self.inbox.put(("msg", (msg.message_name, msg.system_id, msg.component_id,
-                                json.loads(msg.fields_json))))
+        self.inbox.put(
+            (
+                "msg",
+                (msg.message_name, msg.system_id, msg.component_id, json.loads(msg.fields_json)),
+            )
+        )
 
     def _on_command(self, msg: MavlinkMessage, _ud: Any) -> None:
-        self.inbox.put(("cmd", (msg.message_name, msg.system_id, msg.component_id,
-                                json.loads(msg.fields_json))))
+        self.inbox.put(
+            (
+                "cmd",
+                (msg.message_name, msg.system_id, msg.component_id, json.loads(msg.fields_json)),
+            )
+        )
 
     def send(self, name: str, fields: dict[str, Any], target: tuple[int, int] = (0, 0)) -> None:
         try:
             self.direct.send_message(
-                MavlinkMessage(name, 0, 0, target[0], target[1], json.dumps(fields)))
+                MavlinkMessage(name, 0, 0, target[0], target[1], json.dumps(fields))
+            )
         except Exception as e:  # a refused send is a finding, not a crash
-            self.report.odd(f"send_{name}", f"mavlink_direct_server refused {name}: {e}",
-                            self.elapsed())
+            self.report.odd(
+                f"send_{name}", f"mavlink_direct_server refused {name}: {e}", self.elapsed()
+            )
 
     def statustext(self, severity: int, text: str) -> None:
         self.report.statustexts.append({"t_s": round(self.elapsed(), 3), "text": text})
@@ -553,23 +662,38 @@ class ForeignVehicle:
     def _default_streams(self) -> None:
         """PX4's ONBOARD link defaults (GLOBAL_POSITION_INT, SYS_STATUS and
         EXTENDED_SYS_STATE lower, to spare the shared CPU)."""
-        hz = {"ATTITUDE": self.opts.attitude_hz, "ATTITUDE_QUATERNION": 50.0,
-              "LOCAL_POSITION_NED": 30.0, "GLOBAL_POSITION_INT": 10.0, "SYS_STATUS": 1.0,
-              "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 0.5}
+        hz = {
+            "ATTITUDE": self.opts.attitude_hz,
+            "ATTITUDE_QUATERNION": 50.0,
+            "LOCAL_POSITION_NED": 30.0,
+            "GLOBAL_POSITION_INT": 10.0,
+            "SYS_STATUS": 1.0,
+            "EXTENDED_SYS_STATE": 2.0,
+            "HOME_POSITION": 0.5,
+        }
         for k, v in hz.items():
             self.streams[k] = 1.0 / v if v > 0 else 0.0
             self.stream_next[k] = 0.0
 
     STREAM_IDS: ClassVar[dict[int, str]] = {
-        30: "ATTITUDE", 31: "ATTITUDE_QUATERNION", 32: "LOCAL_POSITION_NED",
-        33: "GLOBAL_POSITION_INT", 1: "SYS_STATUS", 245: "EXTENDED_SYS_STATE",
-        242: "HOME_POSITION"}
+        30: "ATTITUDE",
+        31: "ATTITUDE_QUATERNION",
+        32: "LOCAL_POSITION_NED",
+        33: "GLOBAL_POSITION_INT",
+        1: "SYS_STATUS",
+        245: "EXTENDED_SYS_STATE",
+        242: "HOME_POSITION",
+    }
 
     def _set_interval(self, t: float, msgid: int, interval_us: float) -> None:
         name = self.STREAM_IDS.get(msgid)
         applied = name is not None and not self.opts.ignore_intervals
-        entry: dict[str, Any] = {"t_s": round(t, 3), "msgid": msgid,
-                                 "interval_us": interval_us, "applied": applied}
+        entry: dict[str, Any] = {
+            "t_s": round(t, 3),
+            "msgid": msgid,
+            "interval_us": interval_us,
+            "applied": applied,
+        }
         if applied and name is not None:
             if interval_us < 0:
                 self.streams[name] = 0.0
@@ -577,8 +701,9 @@ class ForeignVehicle:
                 self._default_streams()  # (every stream back to its default: close enough)
             else:
                 self.streams[name] = max(interval_us * 1e-6, 1.0 / self.opts.max_rate_hz)
-            entry["effective_hz"] = (round(1.0 / self.streams[name], 2)
-                                     if self.streams[name] > 0 else 0.0)
+            entry["effective_hz"] = (
+                round(1.0 / self.streams[name], 2) if self.streams[name] > 0 else 0.0
+            )
         self.report.intervals.append(entry)
 
     # ------------------------------------------------------------ identity
@@ -609,10 +734,17 @@ class ForeignVehicle:
         status = 4 if self.armed else 3
         if self.armed and self.failsafe:
             status = 5
-        self.send("HEARTBEAT", {"type": MAV_TYPE_QUADROTOR,
-                                "autopilot": AUTOPILOT_PX4 if self.px4 else AUTOPILOT_ARDUPILOT,
-                                "base_mode": self.base_mode(), "custom_mode": self.custom_mode(),
-                                "system_status": status, "mavlink_version": 3})
+        self.send(
+            "HEARTBEAT",
+            {
+                "type": MAV_TYPE_QUADROTOR,
+                "autopilot": AUTOPILOT_PX4 if self.px4 else AUTOPILOT_ARDUPILOT,
+                "base_mode": self.base_mode(),
+                "custom_mode": self.custom_mode(),
+                "system_status": status,
+                "mavlink_version": 3,
+            },
+        )
 
     def autopilot_version(self, target: tuple[int, int]) -> None:
         v = PX4_VERSION if self.px4 else ARDUCOPTER_VERSION
@@ -620,22 +752,39 @@ class ForeignVehicle:
         # MAVLINK2 | MISSION_INT | COMMAND_INT | PARAM_FLOAT | SET_ATTITUDE_TARGET |
         # SET_POSITION_TARGET_LOCAL_NED | SET_POSITION_TARGET_GLOBAL_INT | FTP
         caps = 8192 | 4 | 8 | 2 | 128 | 256 | 512 | 32
-        self.send("AUTOPILOT_VERSION", {
-            "capabilities": caps, "flight_sw_version": fsw, "middleware_sw_version": fsw,
-            "os_sw_version": 0, "board_version": 0,
-            "flight_custom_version": [0x66, 0x6F, 0x72, 0x65, 0x69, 0x67, 0x6E, 0x31],
-            "middleware_custom_version": [0] * 8, "os_custom_version": [0] * 8,
-            "vendor_id": 0, "product_id": 0, "uid": 0xF0E1D2C3B4A5, "uid2": [0] * 18,
-        }, target)
+        self.send(
+            "AUTOPILOT_VERSION",
+            {
+                "capabilities": caps,
+                "flight_sw_version": fsw,
+                "middleware_sw_version": fsw,
+                "os_sw_version": 0,
+                "board_version": 0,
+                "flight_custom_version": [0x66, 0x6F, 0x72, 0x65, 0x69, 0x67, 0x6E, 0x31],
+                "middleware_custom_version": [0] * 8,
+                "os_custom_version": [0] * 8,
+                "vendor_id": 0,
+                "product_id": 0,
+                "uid": 0xF0E1D2C3B4A5,
+                "uid2": [0] * 18,
+            },
+            target,
+        )
 
     # ------------------------------------------------------------ modes and arming
     def set_mode(self, t: float, mode: str, reason: str) -> None:
         if mode == self.mode:
             return
         self.mode = mode
-        self.report.modes.append({"t_s": round(t, 3), "mode": mode, "reason": reason,
-                                  "armed": self.armed,
-                                  "altitude_m": round(self.plant.altitude_m, 3)})
+        self.report.modes.append(
+            {
+                "t_s": round(t, 3),
+                "mode": mode,
+                "reason": reason,
+                "armed": self.armed,
+                "altitude_m": round(self.plant.altitude_m, 3),
+            }
+        )
         self.hold_p = self.plant.p.copy()
         self.hold_yaw = quat_to_euler(self.plant.q)[2]
         if self.px4 and mode not in PX4_PREVENT_ARMING and mode != "TAKEOFF":
@@ -648,9 +797,15 @@ class ForeignVehicle:
         if armed == self.armed:
             return
         self.armed = armed
-        self.report.arming.append({"t_s": round(t, 3), "armed": armed, "reason": reason,
-                                   "mode": self.mode,
-                                   "altitude_m": round(self.plant.altitude_m, 3)})
+        self.report.arming.append(
+            {
+                "t_s": round(t, 3),
+                "armed": armed,
+                "reason": reason,
+                "mode": self.mode,
+                "altitude_m": round(self.plant.altitude_m, 3),
+            }
+        )
         if armed:
             self.armed_at = t
             self.taken_off_since_arming = False
@@ -658,8 +813,11 @@ class ForeignVehicle:
         else:
             self.failsafe = False
             if self.plant.altitude_m > 0.05:
-                self.report.odd(f"disarm_air_{len(self.report.arming)}",
-                                f"disarmed at {self.plant.altitude_m:.2f} m ({reason})", t)
+                self.report.odd(
+                    f"disarm_air_{len(self.report.arming)}",
+                    f"disarmed at {self.plant.altitude_m:.2f} m ({reason})",
+                    t,
+                )
             if self.px4 and self.mode != self.mode_after_disarm:
                 self.set_mode(t, self.mode_after_disarm, "disarm (back to the mode before)")
         self.heartbeat()
@@ -750,25 +908,50 @@ class ForeignVehicle:
             if kind == "param":
                 name, value = item
                 (self.params_f if isinstance(value, float) else self.params_i)[name] = value
-                self.report.commands.append({"t_s": round(t, 3), "param_set": name,
-                                             "value": value})
+                self.report.commands.append({"t_s": round(t, 3), "param_set": name, "value": value})
             else:
                 try:
                     (self._command if kind == "cmd" else self._message)(t, *item)
                 except Exception as e:  # a harness bug must not end the flight
-                    self.report.odd(f"harness_{type(e).__name__}",
-                                    f"harness error on {item[0]}: {e!r}", t)
+                    self.report.odd(
+                        f"harness_{type(e).__name__}", f"harness error on {item[0]}: {e!r}", t
+                    )
 
-    def _ack(self, t: float, cmd: int, result: int, src: tuple[int, int], params: list[float],
-             note: str, via: str = "COMMAND_LONG") -> None:
-        self.send("COMMAND_ACK", {"command": cmd, "result": result, "progress": 0,
-                                  "result_param2": 0, "target_system": src[0],
-                                  "target_component": src[1]}, src)
-        self.report.commands.append({
-            "t_s": round(t, 3), "command": cmd, "name": CMD_NAMES.get(cmd, str(cmd)),
-            "via": via, "params": [round(p, 4) for p in params], "from": f"{src[0]}/{src[1]}",
-            "result": RESULT_NAMES.get(result, str(result)), "note": note,
-            "answered_by": "foreign_vehicle"})
+    def _ack(
+        self,
+        t: float,
+        cmd: int,
+        result: int,
+        src: tuple[int, int],
+        params: list[float],
+        note: str,
+        via: str = "COMMAND_LONG",
+    ) -> None:
+        self.send(
+            "COMMAND_ACK",
+            {
+                "command": cmd,
+                "result": result,
+                "progress": 0,
+                "result_param2": 0,
+                "target_system": src[0],
+                "target_component": src[1],
+            },
+            src,
+        )
+        self.report.commands.append(
+            {
+                "t_s": round(t, 3),
+                "command": cmd,
+                "name": CMD_NAMES.get(cmd, str(cmd)),
+                "via": via,
+                "params": [round(p, 4) for p in params],
+                "from": f"{src[0]}/{src[1]}",
+                "result": RESULT_NAMES.get(result, str(result)),
+                "note": note,
+                "answered_by": "foreign_vehicle",
+            }
+        )
 
     def _command(self, t: float, name: str, sysid: int, compid: int, f: dict[str, Any]) -> None:
         cmd = int(f["command"])
@@ -779,21 +962,32 @@ class ForeignVehicle:
             params += [num(f, "x", 0), num(f, "y", 0), num(f, "z", 0.0)]
         src = (sysid, compid)
         if int(f.get("target_system", 0)) not in (0, SYSID):
-            self.report.odd("cmd_other_sys", f"command {cmd} for system "
-                            f"{f.get('target_system')} ignored (no ACK)", t)
+            self.report.odd(
+                "cmd_other_sys",
+                f"command {cmd} for system {f.get('target_system')} ignored (no ACK)",
+                t,
+            )
             return
         if cmd == 400:
             if params[0] not in (0.0, 1.0):
                 self.statustext(3, "Unsupported ARM_DISARM param")
-                self.report.commands.append({"t_s": round(t, 3), "command": cmd,
-                                             "name": CMD_NAMES[400], "params": params,
-                                             "result": "no ACK", "note": "param1 not 0/1"})
+                self.report.commands.append(
+                    {
+                        "t_s": round(t, 3),
+                        "command": cmd,
+                        "name": CMD_NAMES[400],
+                        "params": params,
+                        "result": "no ACK",
+                        "note": "param1 not 0/1",
+                    }
+                )
                 return
             result, note = self.arm_request(t, params[0] == 1.0, params[1] == 21196.0)
         elif cmd == 176:
             if self.px4:
-                result, note = self.px4_mode_request(t, int(params[0]), int(params[1]),
-                                                     int(params[2]))
+                result, note = self.px4_mode_request(
+                    t, int(params[0]), int(params[1]), int(params[2])
+                )
             else:
                 result, note = self.apm_mode_request(t, int(params[0]), int(params[1]))
         elif cmd in (20, 21, 22):
@@ -807,9 +1001,13 @@ class ForeignVehicle:
         else:
             result, note = RESULT_UNSUPPORTED, "not handled"
         if result != RESULT_ACCEPTED:
-            self.report.odd(f"refused_{cmd}_{note}", f"{CMD_NAMES.get(cmd, cmd)} "
-                            f"{[round(p, 2) for p in params[:3]]} -> "
-                            f"{RESULT_NAMES.get(result)} ({note})", t)
+            self.report.odd(
+                f"refused_{cmd}_{note}",
+                f"{CMD_NAMES.get(cmd, cmd)} "
+                f"{[round(p, 2) for p in params[:3]]} -> "
+                f"{RESULT_NAMES.get(result)} ({note})",
+                t,
+            )
         self._ack(t, cmd, result, src, params, note, name)
 
     def _message(self, t: float, name: str, sysid: int, compid: int, f: dict[str, Any]) -> None:
@@ -822,9 +1020,14 @@ class ForeignVehicle:
             if cmd in OWNED_COMMANDS:
                 return  # arrives through subscribe_command as well
             p1, p2 = num(f, "param1", 0), num(f, "param2", 0)
-            entry = {"t_s": round(t, 3), "command": cmd, "name": CMD_NAMES.get(cmd, str(cmd)),
-                     "via": name, "params": [round(p1, 4), round(p2, 4)],
-                     "from": f"{sysid}/{compid}"}
+            entry = {
+                "t_s": round(t, 3),
+                "command": cmd,
+                "name": CMD_NAMES.get(cmd, str(cmd)),
+                "via": name,
+                "params": [round(p1, 4), round(p2, 4)],
+                "from": f"{sysid}/{compid}",
+            }
             if cmd in MAVSDK_ANSWERS:
                 entry["answered_by"] = "MAVSDK"
                 rep.commands.append(entry)
@@ -837,31 +1040,37 @@ class ForeignVehicle:
             if tc not in (0, COMPID):
                 return
             rep.commands.append(entry)
-            self._ack(t, cmd, RESULT_UNSUPPORTED, (sysid, compid), [p1, p2], "not handled",
-                      name)
+            self._ack(t, cmd, RESULT_UNSUPPORTED, (sysid, compid), [p1, p2], "not handled", name)
             rep.commands.pop(-2)
-            rep.odd(f"unsupported_{cmd}", f"command {cmd} ({CMD_NAMES.get(cmd, '?')}) "
-                    "answered UNSUPPORTED", t)
+            rep.odd(
+                f"unsupported_{cmd}",
+                f"command {cmd} ({CMD_NAMES.get(cmd, '?')}) answered UNSUPPORTED",
+                t,
+            )
         elif name == "SET_MODE":
             cm = int(f.get("custom_mode", 0))
             base = int(f.get("base_mode", 0))
             if self.px4:
-                result, note = self.px4_mode_request(t, base, (cm >> 16) & 0xFF,
-                                                     (cm >> 24) & 0xFF)
+                result, note = self.px4_mode_request(t, base, (cm >> 16) & 0xFF, (cm >> 24) & 0xFF)
                 ack_cmd = 176  # PX4 converts SET_MODE into DO_SET_MODE
             else:
                 result, note = self.apm_mode_request(t, base, cm)
                 ack_cmd = 11
-            self._ack(t, ack_cmd, result, (sysid, compid), [float(base), float(cm)], note,
-                      "SET_MODE")
+            self._ack(
+                t, ack_cmd, result, (sysid, compid), [float(base), float(cm)], note, "SET_MODE"
+            )
         elif name == "SET_ATTITUDE_TARGET":
             self._attitude_target(t, f)
         elif name in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._position_target(t, name, f)
         elif name == "SET_ACTUATOR_CONTROL_TARGET":
             rep.setpoints["SET_ACTUATOR_CONTROL_TARGET (ignored: removed in PX4 1.14)"] += 1
-            rep.odd("actuator", "SET_ACTUATOR_CONTROL_TARGET received: ignored (PX4 >= 1.14 "
-                    "has no such path; no offboard signal)", t)
+            rep.odd(
+                "actuator",
+                "SET_ACTUATOR_CONTROL_TARGET received: ignored (PX4 >= 1.14 "
+                "has no such path; no offboard signal)",
+                t,
+            )
 
     def _targets_us(self, f: dict[str, Any]) -> bool:
         ts, tc = int(f.get("target_system", 0)), int(f.get("target_component", 0))
@@ -899,14 +1108,16 @@ class ForeignVehicle:
                 rep.setpoints["SET_ATTITUDE_TARGET (rates ignored too: no setpoint)"] += 1
                 return
             yaw_rate = 0.0 if mask & 4 else num(f, "body_yaw_rate", 0.0)
-            rates = np.array([num(f, "body_roll_rate", 0.0),
-                              num(f, "body_pitch_rate", 0.0), yaw_rate])
+            rates = np.array(
+                [num(f, "body_roll_rate", 0.0), num(f, "body_pitch_rate", 0.0), yaw_rate]
+            )
             rates = np.nan_to_num(rates)  # NaN = not controlled: no rate
             rep.setpoints[f"SET_ATTITUDE_TARGET rates (mask {mask})"] += 1
             self._offboard_input(t, Setpoint("rates", t, thrust, rates=rates))
         else:
-            q = np.array([math.nan if v is None else float(v)
-                          for v in f.get("q") or [1.0, 0.0, 0.0, 0.0]])
+            q = np.array(
+                [math.nan if v is None else float(v) for v in f.get("q") or [1.0, 0.0, 0.0, 0.0]]
+            )
             n = float(np.linalg.norm(q))
             if not (math.isfinite(n) and n > 0.5):
                 rep.odd("bad_q", "SET_ATTITUDE_TARGET with an invalid quaternion", t)
@@ -948,8 +1159,13 @@ class ForeignVehicle:
         self._offboard_input(t, Setpoint("position", t, math.nan, pos=pos, vel=vel, yaw=yaw))
 
     # ------------------------------------------------------------ control
-    def _track(self, p_sp: np.ndarray, v_ff: np.ndarray, yaw_sp: float,
-               vz_limit: tuple[float, float] = (-3.0, 1.5)) -> None:
+    def _track(
+        self,
+        p_sp: np.ndarray,
+        v_ff: np.ndarray,
+        yaw_sp: float,
+        vz_limit: tuple[float, float] = (-3.0, 1.5),
+    ) -> None:
         """Position/velocity cascade -> level-ish attitude and thrust (a few PX4 gains)."""
         pl = self.plant
         v_sp = v_ff.copy()
@@ -972,8 +1188,9 @@ class ForeignVehicle:
         self.rate_sp = attitude_rates(pl.q, q_sp, self._att_gains())
         hover = self.params_f["MPC_THR_HOVER"]
         c = max(0.5, math.cos(roll) * math.cos(pitch))
-        self.thrust_cmd = clamp(hover * (1.0 - float(a[2]) / G_MPS2) / c,
-                                self.params_f["MPC_THR_MIN"], 1.0)
+        self.thrust_cmd = clamp(
+            hover * (1.0 - float(a[2]) / G_MPS2) / c, self.params_f["MPC_THR_MIN"], 1.0
+        )
 
     def _att_gains(self) -> np.ndarray:
         pf = self.params_f
@@ -992,8 +1209,9 @@ class ForeignVehicle:
         pl = self.plant
         if beh == "offboard":
             sp = self.setpoint
-            fresh = sp is not None and t - sp.t < (self.params_f["COM_OF_LOSS_T"]
-                                                   if self.px4 else 3.0)
+            fresh = sp is not None and t - sp.t < (
+                self.params_f["COM_OF_LOSS_T"] if self.px4 else 3.0
+            )
             if sp is None or not fresh:
                 beh = "hold"  # (PX4 fails safe first; ArduPilot's GUIDED holds)
             elif sp.kind == "rates":
@@ -1042,7 +1260,7 @@ class ForeignVehicle:
         """Offboard loss, land detector and auto-disarm (Commander's part)."""
         pl = self.plant
         pf = self.params_f
-        if (self.px4 and self.armed and self.mode == "OFFBOARD" and not self.offboard_signal(t)):
+        if self.px4 and self.armed and self.mode == "OFFBOARD" and not self.offboard_signal(t):
             self._offboard_lost(t)
         low_thr = pf["MPC_THR_MIN"] + (pf["MPC_THR_HOVER"] - pf["MPC_THR_MIN"]) * 0.3
         ground_now = pl.contact and self.thrust_cmd <= low_thr
@@ -1057,14 +1275,16 @@ class ForeignVehicle:
                 self.report.takeoffs.append(round(t, 3))
             self.taken_off_since_arming = True
         if self.armed and self.landed:
-            wait = pf["COM_DISARM_LAND"] if self.taken_off_since_arming else pf[
-                "COM_DISARM_PRFLT"]
+            wait = pf["COM_DISARM_LAND"] if self.taken_off_since_arming else pf["COM_DISARM_PRFLT"]
             since = max(self.landed_since, self.armed_at)
             if not self.px4 and self.mode == "LAND":
                 wait = 1.0
             if wait > 0 and t - since >= wait:
-                why = ("auto disarm: landed" if self.taken_off_since_arming
-                       else "auto disarm: no takeoff since arming (COM_DISARM_PRFLT)")
+                why = (
+                    "auto disarm: landed"
+                    if self.taken_off_since_arming
+                    else "auto disarm: no takeoff since arming (COM_DISARM_PRFLT)"
+                )
                 self.statustext(6, why)
                 if not self.taken_off_since_arming:
                     self.report.odd("preflight_disarm", why, t)
@@ -1073,19 +1293,33 @@ class ForeignVehicle:
     def _offboard_lost(self, t: float) -> None:
         act = int(self.params_i["COM_OBL_RC_ACT"])
         no_rc = self.opts.refuse_posctl
-        target = {0: "POSCTL", 1: "ALTCTL", 2: "STAB", 3: "RTL", 4: "LAND", 5: "HOLD",
-                  6: "TERMINATION"}.get(act, "RTL")
+        target = {
+            0: "POSCTL",
+            1: "ALTCTL",
+            2: "STAB",
+            3: "RTL",
+            4: "LAND",
+            5: "HOLD",
+            6: "TERMINATION",
+        }.get(act, "RTL")
         if target in PX4_NEEDS_MANUAL and no_rc:
             target = "RTL"  # no manual control: the RC-loss action, then RTL (docs §2.3)
         self.failsafe = True
         age = t - self.last_offboard_signal
-        self.report.failsafes.append({"t_s": round(t, 3), "what": "offboard loss",
-                                      "last_setpoint_age_s": round(age, 3),
-                                      "action": "disarm" if act == 7 else target,
-                                      "altitude_m": round(self.plant.altitude_m, 3)})
-        self.report.odd(f"failsafe_{len(self.report.failsafes)}",
-                        f"offboard loss ({age:.2f} s without setpoint) -> "
-                        f"{'disarm' if act == 7 else target}", t)
+        self.report.failsafes.append(
+            {
+                "t_s": round(t, 3),
+                "what": "offboard loss",
+                "last_setpoint_age_s": round(age, 3),
+                "action": "disarm" if act == 7 else target,
+                "altitude_m": round(self.plant.altitude_m, 3),
+            }
+        )
+        self.report.odd(
+            f"failsafe_{len(self.report.failsafes)}",
+            f"offboard loss ({age:.2f} s without setpoint) -> {'disarm' if act == 7 else target}",
+            t,
+        )
         self.statustext(2, "Failsafe activated: No offboard signal")
         if act == 7:
             self.set_armed(t, False, "offboard-loss failsafe (COM_OBL_RC_ACT 7)")
@@ -1108,44 +1342,96 @@ class ForeignVehicle:
         ms = self.boot_ms(t)
         if name == "ATTITUDE" and self.opts.attitude_via == "direct":
             r, p, y = quat_to_euler(pl.q)
-            self.send(name, {"time_boot_ms": ms, "roll": r, "pitch": p, "yaw": y,
-                             "rollspeed": float(pl.w[0]), "pitchspeed": float(pl.w[1]),
-                             "yawspeed": float(pl.w[2])})
+            self.send(
+                name,
+                {
+                    "time_boot_ms": ms,
+                    "roll": r,
+                    "pitch": p,
+                    "yaw": y,
+                    "rollspeed": float(pl.w[0]),
+                    "pitchspeed": float(pl.w[1]),
+                    "yawspeed": float(pl.w[2]),
+                },
+            )
         elif name == "ATTITUDE":
             r, p, y = quat_to_euler(pl.q)
             self.telemetry.publish_attitude(
                 EulerAngle(math.degrees(r), math.degrees(p), math.degrees(y), ms * 1000),
-                AngularVelocityBody(float(pl.w[0]), float(pl.w[1]), float(pl.w[2])))
+                AngularVelocityBody(float(pl.w[0]), float(pl.w[1]), float(pl.w[2])),
+            )
         elif name == "ATTITUDE_QUATERNION":
-            self.send(name, {"time_boot_ms": ms, "q1": float(pl.q[0]), "q2": float(pl.q[1]),
-                             "q3": float(pl.q[2]), "q4": float(pl.q[3]),
-                             "rollspeed": float(pl.w[0]), "pitchspeed": float(pl.w[1]),
-                             "yawspeed": float(pl.w[2]), "repr_offset_q": [0.0] * 4})
+            self.send(
+                name,
+                {
+                    "time_boot_ms": ms,
+                    "q1": float(pl.q[0]),
+                    "q2": float(pl.q[1]),
+                    "q3": float(pl.q[2]),
+                    "q4": float(pl.q[3]),
+                    "rollspeed": float(pl.w[0]),
+                    "pitchspeed": float(pl.w[1]),
+                    "yawspeed": float(pl.w[2]),
+                    "repr_offset_q": [0.0] * 4,
+                },
+            )
         elif name == "LOCAL_POSITION_NED":
-            self.send(name, {"time_boot_ms": ms, "x": float(pl.p[0]), "y": float(pl.p[1]),
-                             "z": float(pl.p[2]), "vx": float(pl.v[0]), "vy": float(pl.v[1]),
-                             "vz": float(pl.v[2])})
+            self.send(
+                name,
+                {
+                    "time_boot_ms": ms,
+                    "x": float(pl.p[0]),
+                    "y": float(pl.p[1]),
+                    "z": float(pl.p[2]),
+                    "vx": float(pl.v[0]),
+                    "vy": float(pl.v[1]),
+                    "vz": float(pl.v[2]),
+                },
+            )
         elif name == "GLOBAL_POSITION_INT":
             lat = HOME[0] + float(pl.p[0]) / 111_320.0
             lon = HOME[1] + float(pl.p[1]) / (111_320.0 * math.cos(math.radians(HOME[0])))
             hdg = (math.degrees(quat_to_euler(pl.q)[2]) + 360.0) % 360.0
-            self.send(name, {"time_boot_ms": ms, "lat": int(lat * 1e7), "lon": int(lon * 1e7),
-                             "alt": int((HOME[2] + pl.altitude_m) * 1000),
-                             "relative_alt": int(pl.altitude_m * 1000),
-                             "vx": int(pl.v[0] * 100), "vy": int(pl.v[1] * 100),
-                             "vz": int(pl.v[2] * 100), "hdg": int(hdg * 100)})
+            self.send(
+                name,
+                {
+                    "time_boot_ms": ms,
+                    "lat": int(lat * 1e7),
+                    "lon": int(lon * 1e7),
+                    "alt": int((HOME[2] + pl.altitude_m) * 1000),
+                    "relative_alt": int(pl.altitude_m * 1000),
+                    "vx": int(pl.v[0] * 100),
+                    "vy": int(pl.v[1] * 100),
+                    "vz": int(pl.v[2] * 100),
+                    "hdg": int(hdg * 100),
+                },
+            )
         elif name == "SYS_STATUS":
             sensors = 0x1 | 0x2 | 0x4 | 0x8 | 0x20 | 0x200000
-            can_arm = self.px4 and self.mode not in PX4_PREVENT_ARMING and self.px4_can_run(
-                self.mode, t)[0]
+            can_arm = (
+                self.px4
+                and self.mode not in PX4_PREVENT_ARMING
+                and self.px4_can_run(self.mode, t)[0]
+            )
             health = sensors | (0x10000000 if can_arm else 0)
-            self.send(name, {"onboard_control_sensors_present": sensors | 0x10000000,
-                             "onboard_control_sensors_enabled": sensors | 0x10000000,
-                             "onboard_control_sensors_health": health, "load": 200,
-                             "voltage_battery": 16200, "current_battery": 500,
-                             "battery_remaining": 90, "drop_rate_comm": 0, "errors_comm": 0,
-                             "errors_count1": 0, "errors_count2": 0, "errors_count3": 0,
-                             "errors_count4": 0})
+            self.send(
+                name,
+                {
+                    "onboard_control_sensors_present": sensors | 0x10000000,
+                    "onboard_control_sensors_enabled": sensors | 0x10000000,
+                    "onboard_control_sensors_health": health,
+                    "load": 200,
+                    "voltage_battery": 16200,
+                    "current_battery": 500,
+                    "battery_remaining": 90,
+                    "drop_rate_comm": 0,
+                    "errors_comm": 0,
+                    "errors_count1": 0,
+                    "errors_count2": 0,
+                    "errors_count3": 0,
+                    "errors_count4": 0,
+                },
+            )
         elif name == "EXTENDED_SYS_STATE":
             if self.mode == "LAND" and self.armed and not pl.contact:
                 ls = LandedState.LANDING
@@ -1166,16 +1452,24 @@ class ForeignVehicle:
             if self.taken_off_since_arming and BEHAVIOUR.get(self.mode) == "offboard":
                 rep.alt_min_armed_airborne = min(rep.alt_min_armed_airborne, alt)
         if k % 20 == 0:  # 50 Hz
-            rep.trace.append([round(t, 3), round(alt, 4), round(-float(pl.v[2]), 4),
-                              round(pl.thrust, 4), 1.0 if self.armed else 0.0])
+            rep.trace.append(
+                [
+                    round(t, 3),
+                    round(alt, 4),
+                    round(-float(pl.v[2]), 4),
+                    round(pl.thrust, 4),
+                    1.0 if self.armed else 0.0,
+                ]
+            )
 
     # ------------------------------------------------------------ main loop
     def run(self) -> None:
         self.transport.start()
         if self.px4:
             self.telemetry.publish_home(Position(HOME[0], HOME[1], HOME[2], 0.0))
-        self.report.modes.append({"t_s": 0.0, "mode": self.mode, "reason": "boot",
-                                  "armed": False, "altitude_m": 0.0})
+        self.report.modes.append(
+            {"t_s": 0.0, "mode": self.mode, "reason": "boot", "armed": False, "altitude_m": 0.0}
+        )
         dt = 1.0 / self.opts.physics_hz
         t_sim = 0.0
         k = 0
@@ -1198,8 +1492,11 @@ class ForeignVehicle:
                 steps += 1
                 self.record(t_sim, k)
             if now - t_sim > 0.1:  # starved: drop the backlog rather than race
-                self.report.odd("physics_starved", "physics fell >100 ms behind the wall "
-                                "clock (CPU starved); backlog dropped", now)
+                self.report.odd(
+                    "physics_starved",
+                    "physics fell >100 ms behind the wall clock (CPU starved); backlog dropped",
+                    now,
+                )
                 t_sim = now
             self.supervise(t_sim)
             if now >= next_hb:
@@ -1213,12 +1510,21 @@ class ForeignVehicle:
 
     def _touchdown(self, t: float, vz_down: float) -> None:
         rep = self.report
-        rep.touchdowns.append({"t_s": round(t, 3), "vz_down_m_s": round(vz_down, 3),
-                               "mode": self.mode, "armed": self.armed,
-                               "thrust": round(self.plant.thrust, 3)})
+        rep.touchdowns.append(
+            {
+                "t_s": round(t, 3),
+                "vz_down_m_s": round(vz_down, 3),
+                "mode": self.mode,
+                "armed": self.armed,
+                "thrust": round(self.plant.thrust, 3),
+            }
+        )
         if vz_down > 1.0:
-            rep.odd(f"hard_touchdown_{len(rep.touchdowns)}",
-                    f"hard touchdown at {vz_down:.2f} m/s in {self.mode}", t)
+            rep.odd(
+                f"hard_touchdown_{len(rep.touchdowns)}",
+                f"hard touchdown at {vz_down:.2f} m/s in {self.mode}",
+                t,
+            )
 
     # ------------------------------------------------------------ report
     def finish(self) -> None:
@@ -1227,16 +1533,27 @@ class ForeignVehicle:
         self.transport.close()
         rep = self.report
         if self.plant.altitude_m > 0.1:
-            rep.odd("in_air_at_end", f"still in the air at exit ({self.plant.altitude_m:.2f} m,"
-                    f" {self.mode}, armed={self.armed})", t_end)
+            rep.odd(
+                "in_air_at_end",
+                f"still in the air at exit ({self.plant.altitude_m:.2f} m,"
+                f" {self.mode}, armed={self.armed})",
+                t_end,
+            )
         if self.armed:
             rep.odd("armed_at_end", f"still armed at exit ({self.mode})", t_end)
         doc = self.report_doc(t_end)
         if self.opts.report is not None:
             self.opts.report.write_text(json.dumps(json_safe(doc), indent=1, allow_nan=False))
         if not self.opts.quiet:
-            print(json.dumps({k: doc[k] for k in ("vehicle_time_s", "mode_final",
-                                                  "armed_final", "unexpected")}, indent=1))
+            print(
+                json.dumps(
+                    {
+                        k: doc[k]
+                        for k in ("vehicle_time_s", "mode_final", "armed_final", "unexpected")
+                    },
+                    indent=1,
+                )
+            )
         self.mavsdk.destroy()
 
     def report_doc(self, t_end: float) -> dict[str, Any]:
@@ -1251,24 +1568,33 @@ class ForeignVehicle:
             rates[name] = {"count": n, "mean_hz": round((n - 1) / span, 2) if span > 0 else None}
         armed_t = trace[trace[:, 4] > 0.5, 0] if len(trace) else np.zeros(0)
         return {
-            "vehicle": {"autopilot": self.opts.autopilot, "built_with": "mavsdk server plugins "
-                        "(telemetry_server, param_server, mavlink_direct_server) + numpy",
-                        "flight_sw_version": ".".join(map(str, (PX4_VERSION if self.px4
-                                                                  else ARDUCOPTER_VERSION)[:3])),
-                        "bind_port": self.opts.bind_port, "remote_port": self.opts.remote_port,
-                        "partner": f"{self.transport.partner[0]}:{self.transport.partner[1]}",
-                        "options": {"ignore_intervals": self.opts.ignore_intervals,
-                                    "attitude_hz": self.opts.attitude_hz,
-                                    "refuse_posctl": self.opts.refuse_posctl,
-                                    "boot_time_s": self.opts.boot_time_s,
-                                    "max_rate_hz": self.opts.max_rate_hz,
-                                    "attitude_via": self.opts.attitude_via,
-                                    "duration_s": self.opts.duration_s},
-                        "plant": {"mass_kg": self.plant.prm.mass_kg,
-                                  "hover_thrust": self.plant.prm.hover_thrust,
-                                  "thrust_max_n": round(self.plant.prm.thrust_max_n, 3),
-                                  "rate_tau_s": self.plant.prm.rate_tau_s,
-                                  "physics_hz": self.opts.physics_hz}},
+            "vehicle": {
+                "autopilot": self.opts.autopilot,
+                "built_with": "mavsdk server plugins "
+                "(telemetry_server, param_server, mavlink_direct_server) + numpy",
+                "flight_sw_version": ".".join(
+                    map(str, (PX4_VERSION if self.px4 else ARDUCOPTER_VERSION)[:3])
+                ),
+                "bind_port": self.opts.bind_port,
+                "remote_port": self.opts.remote_port,
+                "partner": f"{self.transport.partner[0]}:{self.transport.partner[1]}",
+                "options": {
+                    "ignore_intervals": self.opts.ignore_intervals,
+                    "attitude_hz": self.opts.attitude_hz,
+                    "refuse_posctl": self.opts.refuse_posctl,
+                    "boot_time_s": self.opts.boot_time_s,
+                    "max_rate_hz": self.opts.max_rate_hz,
+                    "attitude_via": self.opts.attitude_via,
+                    "duration_s": self.opts.duration_s,
+                },
+                "plant": {
+                    "mass_kg": self.plant.prm.mass_kg,
+                    "hover_thrust": self.plant.prm.hover_thrust,
+                    "thrust_max_n": round(self.plant.prm.thrust_max_n, 3),
+                    "rate_tau_s": self.plant.prm.rate_tau_s,
+                    "physics_hz": self.opts.physics_hz,
+                },
+            },
             "vehicle_time_s": round(t_end, 3),
             "time_boot_ms_first": self.boot_ms(0.0),
             "time_boot_ms_last": self.boot_ms(t_end),
@@ -1279,15 +1605,19 @@ class ForeignVehicle:
             "armed_time_s": round(len(armed_t) / 50.0, 2),
             "commands": rep.commands,
             "message_intervals_requested": rep.intervals,
-            "streams_final_hz": {k: (round(1.0 / v, 2) if v > 0 else 0.0)
-                                 for k, v in self.streams.items()},
+            "streams_final_hz": {
+                k: (round(1.0 / v, 2) if v > 0 else 0.0) for k, v in self.streams.items()
+            },
             "setpoints": dict(rep.setpoints),
             "setpoint_stream": {
-                "count": len(sp_t), "first_t_s": round(float(sp_t[0]), 3) if len(sp_t) else None,
+                "count": len(sp_t),
+                "first_t_s": round(float(sp_t[0]), 3) if len(sp_t) else None,
                 "last_t_s": round(float(sp_t[-1]), 3) if len(sp_t) else None,
                 "mean_hz": round(float((len(sp_t) - 1) / (sp_t[-1] - sp_t[0])), 2)
-                if len(sp_t) > 1 and sp_t[-1] > sp_t[0] else None,
-                "max_gap_s": round(float(gaps.max()), 4) if len(gaps) else None},
+                if len(sp_t) > 1 and sp_t[-1] > sp_t[0]
+                else None,
+                "max_gap_s": round(float(gaps.max()), 4) if len(gaps) else None,
+            },
             "received": dict(rep.received),
             "sent": rates,
             "mavsdk_frames_dropped": dict(rep.mavsdk_dropped),
@@ -1295,21 +1625,28 @@ class ForeignVehicle:
             "takeoffs_t_s": rep.takeoffs,
             "touchdowns": rep.touchdowns,
             "altitude": {
-                "min_m": round(float(alts.min()), 4), "max_m": round(rep.alt_max, 4),
+                "min_m": round(float(alts.min()), 4),
+                "max_m": round(rep.alt_max, 4),
                 "mean_m": round(float(alts.mean()), 4),
                 "final_m": round(self.plant.altitude_m, 4),
-                "min_while_armed_m": (round(rep.alt_min_armed, 4)
-                                      if math.isfinite(rep.alt_min_armed) else None),
+                "min_while_armed_m": (
+                    round(rep.alt_min_armed, 4) if math.isfinite(rep.alt_min_armed) else None
+                ),
                 "min_in_offboard_after_takeoff_m": (
                     round(rep.alt_min_armed_airborne, 4)
-                    if math.isfinite(rep.alt_min_armed_airborne) else None),
+                    if math.isfinite(rep.alt_min_armed_airborne)
+                    else None
+                ),
                 "time_above_0_3_m_s": round(float((alts > 0.3).sum()) / 50.0, 2),
                 "trace_5hz": [[r[0], r[1], r[2], r[3], r[4]] for r in rep.trace[::10]],
-                "trace_columns": ["t_s", "altitude_m", "climb_m_s", "thrust", "armed"]},
-            "low_thrust_in_air": {"any": bool(rep.low_thrust),
-                                  "rule": "SET_ATTITUDE_TARGET thrust < 0.1 while altitude "
-                                          "> 0.3 m (applied = armed in OFFBOARD/GUIDED)",
-                                  "episodes": rep.low_thrust},
+                "trace_columns": ["t_s", "altitude_m", "climb_m_s", "thrust", "armed"],
+            },
+            "low_thrust_in_air": {
+                "any": bool(rep.low_thrust),
+                "rule": "SET_ATTITUDE_TARGET thrust < 0.1 while altitude "
+                "> 0.3 m (applied = armed in OFFBOARD/GUIDED)",
+                "episodes": rep.low_thrust,
+            },
             "statustexts": rep.statustexts,
             "peers": rep.peers,
             "peer_heartbeats": sorted(f"{a}/{b}" for a, b in rep.peer_systems),
@@ -1319,38 +1656,69 @@ class ForeignVehicle:
 
 
 def parse_args(argv: list[str] | None = None) -> Options:
-    ap = argparse.ArgumentParser(prog="python -m tests.foreign_vehicle", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m tests.foreign_vehicle",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--bind-port", type=int, required=True, help="local UDP port (PX4: 14580)")
-    ap.add_argument("--remote-port", type=int, required=True,
-                    help="UDP port on 127.0.0.1 to send to first (PX4: 14540)")
+    ap.add_argument(
+        "--remote-port",
+        type=int,
+        required=True,
+        help="UDP port on 127.0.0.1 to send to first (PX4: 14540)",
+    )
     ap.add_argument("--report", type=Path, help="JSON report written at exit")
     ap.add_argument("--duration", type=float, help="stop after this many seconds")
-    ap.add_argument("--ignore-intervals", action="store_true",
-                    help="ACK SET_MESSAGE_INTERVAL but keep the own rates (what MAVSDK's "
-                         "telemetry_server does)")
+    ap.add_argument(
+        "--ignore-intervals",
+        action="store_true",
+        help="ACK SET_MESSAGE_INTERVAL but keep the own rates (what MAVSDK's "
+        "telemetry_server does)",
+    )
     ap.add_argument("--attitude-hz", type=float, default=100.0, help="ATTITUDE rate (100)")
-    ap.add_argument("--max-rate-hz", type=float, default=250.0,
-                    help="fastest rate a SET_MESSAGE_INTERVAL can obtain (250)")
-    ap.add_argument("--refuse-posctl", action="store_true",
-                    help="no RC: POSCTL/ALTCTL/STAB/MANUAL refused while armed "
-                         "(TEMPORARILY_REJECTED), offboard loss ends in RTL")
-    ap.add_argument("--boot-time-s", type=float, default=0.0,
-                    help="time_boot_ms starts at this (e.g. 7200)")
+    ap.add_argument(
+        "--max-rate-hz",
+        type=float,
+        default=250.0,
+        help="fastest rate a SET_MESSAGE_INTERVAL can obtain (250)",
+    )
+    ap.add_argument(
+        "--refuse-posctl",
+        action="store_true",
+        help="no RC: POSCTL/ALTCTL/STAB/MANUAL refused while armed "
+        "(TEMPORARILY_REJECTED), offboard loss ends in RTL",
+    )
+    ap.add_argument(
+        "--boot-time-s", type=float, default=0.0, help="time_boot_ms starts at this (e.g. 7200)"
+    )
     ap.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     ap.add_argument("--physics-hz", type=float, default=1000.0)
-    ap.add_argument("--attitude-via", choices=("telemetry_server", "direct"),
-                    default="telemetry_server",
-                    help="ATTITUDE through telemetry_server.publish_attitude (its time_boot_ms "
-                         "is a float32: 2/4/8 ms steps past 4.7/9.3/18.6 h of boot time) or "
-                         "through mavlink_direct_server (exact)")
+    ap.add_argument(
+        "--attitude-via",
+        choices=("telemetry_server", "direct"),
+        default="telemetry_server",
+        help="ATTITUDE through telemetry_server.publish_attitude (its time_boot_ms "
+        "is a float32: 2/4/8 ms steps past 4.7/9.3/18.6 h of boot time) or "
+        "through mavlink_direct_server (exact)",
+    )
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-    return Options(bind_port=a.bind_port, remote_port=a.remote_port, report=a.report,
-                   duration_s=a.duration, ignore_intervals=a.ignore_intervals,
-                   attitude_hz=a.attitude_hz, refuse_posctl=a.refuse_posctl,
-                   boot_time_s=a.boot_time_s, autopilot=a.autopilot, max_rate_hz=a.max_rate_hz,
-                   physics_hz=a.physics_hz, attitude_via=a.attitude_via, quiet=a.quiet)
+    return Options(
+        bind_port=a.bind_port,
+        remote_port=a.remote_port,
+        report=a.report,
+        duration_s=a.duration,
+        ignore_intervals=a.ignore_intervals,
+        attitude_hz=a.attitude_hz,
+        refuse_posctl=a.refuse_posctl,
+        boot_time_s=a.boot_time_s,
+        autopilot=a.autopilot,
+        max_rate_hz=a.max_rate_hz,
+        physics_hz=a.physics_hz,
+        attitude_via=a.attitude_via,
+        quiet=a.quiet,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,12 +29,28 @@ def _ack(conn: Any, command: int, timeout_s: float = 3.0) -> Any:
 def test_foreign_vehicle_px4_hold_arm_offboard_report(tmp_path: Path) -> None:
     bind, remote = free_udp_port(), free_udp_port()
     report = tmp_path / "foreign.json"
-    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{remote}", source_system=255,
-                                      source_component=190)
+    conn = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{remote}", source_system=255, source_component=190
+    )
     proc = subprocess.Popen(
-        [sys.executable, "-m", "tests.foreign_vehicle", "--bind-port", str(bind),
-         "--remote-port", str(remote), "--report", str(report), "--quiet", "--duration", "30"],
-        cwd=REPO, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "tests.foreign_vehicle",
+            "--bind-port",
+            str(bind),
+            "--remote-port",
+            str(remote),
+            "--report",
+            str(report),
+            "--quiet",
+            "--duration",
+            "30",
+        ],
+        cwd=REPO,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=15)
         assert hb is not None, "no heartbeat from the foreign vehicle"

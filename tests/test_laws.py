@@ -29,6 +29,7 @@ def rate(
     )
     return float(r)
 
+
 finite = st.floats(min_value=-1e3, max_value=1e3, allow_nan=False)
 positive = st.floats(min_value=1e-3, max_value=1e4)
 

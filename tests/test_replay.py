@@ -286,4 +286,3 @@ def test_trace_csv_text_is_nine_significant_digits(tmp_path: Path) -> None:
         for row in rows:
             w.writerow([f"{v:.9g}" for v in row])
     assert (tmp_path / "new.csv").read_bytes() == (tmp_path / "old.csv").read_bytes()
-
