@@ -104,6 +104,9 @@ def main() -> None:
     simulate_batch(batch_cfgs[:4])
     b = med(lambda: simulate_batch(batch_cfgs), 3)
     print(f"batch 1000 runs x 50 s (1 kHz)  : {b:9.2f} s   ({1000 * 50 / b:8.0f} sim-s per wall-s)")
+    # the same without the true-state norms (kernel.TM_TRUTH), as a sweep may run it
+    b = med(lambda: simulate_batch(batch_cfgs, truth=False), 3)
+    print(f"  the same, truth=False         : {b:9.2f} s   ({1000 * 50 / b:8.0f} sim-s per wall-s)")
     c = MracController(build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude))
     meas = np.array([0.01, 0.1, 0.02, -0.1, 0.0, 0.05, 0.5, 0.0])
     cmd = np.array([0.1, 0.0, 0.0, 1.0])

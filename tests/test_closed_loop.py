@@ -140,3 +140,94 @@ def test_paper_clean_run_converges_without_the_gyroscopic_term(
         off_with = abs(with_gyro.axes[axis].theta_hat_final - ideal)
         assert off_without < 0.003, axis
         assert off_with > 10 * off_without and off_with > abs(ideal) / 3, axis
+
+
+def test_true_error_noise_floor_and_effort(paper_cfg: ExperimentConfig) -> None:
+    """accumulate_truth: without noise the true error is the measured one; with sensor
+    noise alone (no adaptation) e splits into the true error and the noise, whose norm
+    is std·sqrt(N); Θ̂ ≡ 0 puts nothing in the adaptive part of u."""
+    base = paper_cfg.replace(run__duration_s=10.0)
+    clean = simulate(run_config(base, RUNS[0]), record=False).metrics
+    noisy = simulate(base.replace(mrac__law="none"), record=False).metrics
+    n = 10.0 / base.metrics.sample_period_s
+    for i, ax in enumerate(AXES):
+        c = clean.axes[ax]
+        assert c.e_true_norm_discrete == pytest.approx(c.e_norm_discrete, rel=1e-9)
+        assert c.noise_norm_discrete == 0.0
+        a = noisy.axes[ax]
+        std = base.sensor.angle_std_rad * base.sensor.angle_axis_scale[i]
+        assert a.noise_norm_discrete == pytest.approx(std * np.sqrt(n), rel=0.03)
+        # the noise sample of an instant is independent of the state it is added to
+        assert a.e_norm_discrete**2 == pytest.approx(
+            a.e_true_norm_discrete**2 + a.noise_norm_discrete**2, rel=0.02
+        )
+        assert a.u_ad_rms == 0.0 and a.u_nom_rms > 0.0
+        assert a.mu_off_frac == 1.0  # the law 'none' never adapts
+
+
+def test_e_hardly_depends_on_the_adaptation_under_sensor_noise(
+    paper_cfg: ExperimentConfig,
+) -> None:
+    """The issue-20 finding, kept: with the paper's noise the measured ‖e‖ of e-mod is that
+    of Θ̂ ≡ 0 within a fraction of a percent (same seed, same draws), and the adaptive
+    part of u is about 1 % of the nominal part."""
+    base = paper_cfg.replace(run__duration_s=20.0, mrac__sigma=0.01)
+    emod, none, sigma = simulate_batch(
+        [base, base.replace(mrac__law="none"), base.replace(mrac__law="sigma")]
+    )
+    for ax in AXES:
+        e = emod.axes[ax].e_norm_discrete
+        assert none.axes[ax].e_norm_discrete == pytest.approx(e, rel=0.003), ax
+        assert sigma.axes[ax].e_norm_discrete == pytest.approx(e, rel=0.003), ax
+        assert emod.axes[ax].u_ad_rms < 0.03 * emod.axes[ax].u_nom_rms, ax
+    # σ-mod pulls Θ̂ψ to its ideal value Θψ = Jx - Jy = 0 (Table 5's yaw argument)
+    assert sigma.axes["yaw"].theta_ideal == 0.0
+    assert sigma.axes["yaw"].theta_err_l2 < 0.1 * emod.axes["yaw"].theta_err_l2
+
+
+def test_smooth_dead_zone_engages_above_the_noise(paper_cfg: ExperimentConfig) -> None:
+    """At the paper's e0 = 0.01 μ is 1 almost always; at e0 = 0.1 (the angle noise's std)
+    the dead-zone is off most of the time on roll and pitch."""
+    base = paper_cfg.replace(run__duration_s=10.0, mrac__law="smooth_deadzone")
+    paper_e0, engaged = simulate_batch([base, base.replace(mrac__deadzone_e0=0.1)])
+    for ax in ("roll", "pitch"):
+        assert paper_e0.axes[ax].mu_full_frac > 0.95
+        assert 0.4 < engaged.axes[ax].mu_off_frac < 0.8
+        assert 0.2 < engaged.axes[ax].mu_full_frac < 0.5
+
+
+def test_batch_takes_runs_of_different_sampling(paper_cfg: ExperimentConfig) -> None:
+    a = paper_cfg.replace(run__duration_s=2.0)
+    b = a.replace(metrics__sample_period_s=0.002, run__seed=2)
+    batch = simulate_batch([a, b, a])
+    assert batch[0] == simulate(a, record=False).metrics
+    assert batch[1] == simulate(b, record=False).metrics
+    assert batch[2] == batch[0]
+
+
+def test_zeta_axis_scale(paper_cfg: ExperimentConfig) -> None:
+    """ζ on the angle rows with yaw's level scaled to 0: yaw is not disturbed."""
+    base = paper_cfg.replace(
+        run__duration_s=5.0,
+        sensor__angle_std_rad=0.0,
+        perturbation__angle_std=0.1,
+        perturbation__hold_s=0.1,
+    )
+    both, no_yaw = simulate_batch([base, base], [(1.0, 1.0, 1.0), (1.0, 1.0, 0.0)])
+    clean = simulate(base.replace(perturbation__angle_std=0.0), record=False).metrics
+    assert both.axes["yaw"].e_true_norm_discrete > 10 * clean.axes["yaw"].e_true_norm_discrete
+    assert no_yaw.axes["yaw"].e_true_norm_discrete < 2 * clean.axes["yaw"].e_true_norm_discrete
+    assert no_yaw.axes["roll"].e_true_norm_discrete > 10 * clean.axes["roll"].e_true_norm_discrete
+
+
+def test_traced_batch_equals_single_traced_runs(paper_cfg: ExperimentConfig) -> None:
+    from quadmrac_offboard.experiments.simulate import simulate_many
+
+    cfgs = [paper_cfg.replace(run__duration_s=2.0, run__seed=s) for s in (1, 2, 3)]
+    many = simulate_many(cfgs, traced=[True, False, True])
+    for j in (0, 2):
+        one = simulate(cfgs[j])
+        assert many[j].metrics == one.metrics
+        np.testing.assert_array_equal(many[j].trace, one.trace)
+    assert many[1].trace.shape[0] == 0
+    assert many[1].metrics == simulate(cfgs[1], record=False).metrics

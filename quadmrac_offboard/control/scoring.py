@@ -2,6 +2,12 @@
 sample at a time into a metrics vector (so a batch of thousands of runs needs no traces),
 and turned into named norms at the end. The batch kernel, the flight and replay all
 accumulate with :func:`accumulate_sample`, so a flight and a batch run are scored alike.
+
+Where the plant's true state is known (the batch kernel), :func:`accumulate_truth` adds
+what the measured error cannot show: the true tracking error x - xm (plant state against
+the reference model), the sensor noise's own share of e, the split of the control effort
+into its nominal and adaptive parts, and how often the dead-zone weight μ was off or full.
+A flight does not call it; those norms are then NaN.
 """
 
 from __future__ import annotations
@@ -12,7 +18,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadmrac_offboard.common.jit import hot
-from quadmrac_offboard.control.layout import AXES, D_ENORM, D_THETA, N_DA
+from quadmrac_offboard.control.layout import (
+    AXES,
+    D_ENORM,
+    D_EPB,
+    D_MU,
+    D_PHI,
+    D_THETA,
+    D_UAD,
+    D_UNOM,
+    D_XM0,
+    D_XM1,
+    N_DA,
+)
 
 # Metrics vector.
 MT_SUM_E2 = 0  # + axis: Σ‖e_k‖² over samples
@@ -26,7 +44,20 @@ MT_Z_FINAL = 17
 MT_DIVERGED = 18  # 1 if the state became non-finite (run stopped there)
 MT_T_END = 19  # simulated time reached
 MT_MAX_THETA_ABS = 20  # + axis: max |Θ̂(t)| over the whole run
-N_MT = 23
+# accumulate_truth (batch only; the indices above are the flight's and stay as they are)
+MT_SUM_ET2 = 23  # + axis: Σ‖x_k - xm_k‖², true (angle, rate) state against the reference
+MT_SUP_ET = 26  # + axis: sup ‖x - xm‖², t >= sup_after (squared: no root per sample)
+MT_SUM_ET_ANG2 = 29  # + axis: Σ (angle_k - xm angle_k)², the true angle error alone
+MT_SUM_N2 = 32  # + axis: Σ‖meas_k - x_k‖², the sensor noise in the (angle, rate) pair
+MT_SUM_UNOM2 = 35  # + axis: Σ u_nom², the fixed-gain part Kxᵀx + Kr r
+MT_SUM_UAD2 = 38  # + axis: Σ u_ad², the adaptive part -Θ̂ᵀΦ
+MT_SUM_MU = 41  # + axis: Σ μ (dead-zone weight; 1 for the laws without one)
+MT_N_MU_OFF = 44  # + axis: samples with μ <= 0 (adaptation off)
+MT_N_MU_FULL = 47  # + axis: samples with μ >= 1 (adaptation fully on)
+MT_N_TRUTH = 50  # samples accumulate_truth has seen
+MT_SUM_ABS_EPB = 51  # + axis: Σ|eᵀPB| (e-mod's leakage is Γσ|eᵀPB|, σ-mod's Γσ)
+MT_SUM_PHI2 = 54  # + axis: Σ Φ² (the adaptive loop's gain on e scales with ΓΛΦ²)
+N_MT = 57
 
 
 @hot
@@ -47,6 +78,44 @@ def accumulate_sample(
             if abs(th) > metrics[MT_SUP_TH + i]:
                 metrics[MT_SUP_TH + i] = abs(th)
     metrics[MT_ALT_SUM_E2] += ez * ez
+
+
+@hot
+def accumulate_truth(
+    metrics: np.ndarray, diag: np.ndarray, truth: np.ndarray, meas: np.ndarray, past_sup: bool
+) -> None:
+    """One sample of the norms that need the plant's state ``truth`` (measurement order:
+    φ, φ̇, θ, θ̇, ψ, ψ̇, ...), taken with the ``diag`` and ``meas`` of the control step of
+    the same instant (so xm is the reference state e was formed with); and what says how
+    strongly the adaptation can act: |eᵀPB| and the regressor Φ."""
+    metrics[MT_N_TRUTH] += 1.0
+    for i in range(3):
+        b = i * N_DA
+        xm0 = diag[b + D_XM0]
+        xm1 = diag[b + D_XM1]
+        t0 = truth[2 * i] - xm0
+        t1 = truth[2 * i + 1] - xm1
+        et2 = t0 * t0 + t1 * t1
+        metrics[MT_SUM_ET2 + i] += et2
+        metrics[MT_SUM_ET_ANG2 + i] += t0 * t0
+        if past_sup and et2 > metrics[MT_SUP_ET + i]:
+            metrics[MT_SUP_ET + i] = et2
+        n0 = meas[2 * i] - truth[2 * i]
+        n1 = meas[2 * i + 1] - truth[2 * i + 1]
+        metrics[MT_SUM_N2 + i] += n0 * n0 + n1 * n1
+        un = diag[b + D_UNOM]
+        ua = diag[b + D_UAD]
+        metrics[MT_SUM_UNOM2 + i] += un * un
+        metrics[MT_SUM_UAD2 + i] += ua * ua
+        metrics[MT_SUM_ABS_EPB + i] += abs(diag[b + D_EPB])
+        ph = diag[b + D_PHI]
+        metrics[MT_SUM_PHI2 + i] += ph * ph
+        mu = diag[b + D_MU]
+        metrics[MT_SUM_MU + i] += mu
+        if mu <= 0.0:
+            metrics[MT_N_MU_OFF + i] += 1.0
+        elif mu >= 1.0:
+            metrics[MT_N_MU_FULL + i] += 1.0
 
 
 @hot
@@ -72,6 +141,20 @@ class AxisMetrics:
     theta_hat_final: float
     theta_hat_max_abs: float
     theta_ideal: float
+    # From accumulate_truth (NaN where the true state is unknown, as in a flight).
+    e_true_norm_discrete: float = math.nan  # ‖x - xm‖ of the sampled true state
+    e_true_l2: float = math.nan
+    e_true_rms: float = math.nan
+    e_true_sup: float = math.nan
+    e_true_angle_rms: float = math.nan  # rad: the attitude error alone
+    noise_norm_discrete: float = math.nan  # ‖meas - x‖: what sensor noise alone puts in e
+    u_nom_rms: float = math.nan  # N (roll, pitch) or N·m (yaw)
+    u_ad_rms: float = math.nan
+    mu_mean: float = math.nan
+    mu_off_frac: float = math.nan  # share of samples with μ = 0
+    mu_full_frac: float = math.nan  # share of samples with μ = 1
+    epb_abs_mean: float = math.nan  # mean |eᵀPB|
+    phi_rms: float = math.nan  # RMS of the regressor Φ (rad²/s²)
 
 
 @dataclass(frozen=True)
@@ -88,10 +171,12 @@ def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: f
     """Accumulators -> norms. ‖x‖_discrete = sqrt(Σ|x_k|²) over the samples,
     L2 = sqrt(Σ|x_k|² Ts), RMS = sqrt(Σ|x_k|²/N)."""
     n = max(m[MT_N], 1.0)
+    nt = m[MT_N_TRUTH] if m.shape[0] > MT_N_TRUTH else 0.0
     axes = {}
     for i, name in enumerate(AXES):
         se = m[MT_SUM_E2 + i]
         st = m[MT_SUM_TH2 + i]
+        truth = _truth_norms(m, i, nt, sample_period) if nt > 0 else {}
         axes[name] = AxisMetrics(
             e_norm_discrete=math.sqrt(se),
             e_l2=math.sqrt(se * sample_period),
@@ -103,6 +188,7 @@ def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: f
             theta_hat_final=float(m[MT_THETA_FINAL + i]),
             theta_hat_max_abs=float(m[MT_MAX_THETA_ABS + i]),
             theta_ideal=float(theta_ideal[i]),
+            **truth,
         )
     return RunMetrics(
         axes=axes,
@@ -112,3 +198,23 @@ def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: f
         t_end_s=float(m[MT_T_END]),
         sample_period_s=sample_period,
     )
+
+
+def _truth_norms(m: np.ndarray, i: int, nt: float, sample_period: float) -> dict[str, float]:
+    """The accumulate_truth norms of axis i (nt samples)."""
+    set2 = m[MT_SUM_ET2 + i]
+    return {
+        "e_true_norm_discrete": math.sqrt(set2),
+        "e_true_l2": math.sqrt(set2 * sample_period),
+        "e_true_rms": math.sqrt(set2 / nt),
+        "e_true_sup": math.sqrt(m[MT_SUP_ET + i]),
+        "e_true_angle_rms": math.sqrt(m[MT_SUM_ET_ANG2 + i] / nt),
+        "noise_norm_discrete": math.sqrt(m[MT_SUM_N2 + i]),
+        "u_nom_rms": math.sqrt(m[MT_SUM_UNOM2 + i] / nt),
+        "u_ad_rms": math.sqrt(m[MT_SUM_UAD2 + i] / nt),
+        "mu_mean": float(m[MT_SUM_MU + i] / nt),
+        "mu_off_frac": float(m[MT_N_MU_OFF + i] / nt),
+        "mu_full_frac": float(m[MT_N_MU_FULL + i] / nt),
+        "epb_abs_mean": float(m[MT_SUM_ABS_EPB + i] / nt),
+        "phi_rms": math.sqrt(m[MT_SUM_PHI2 + i] / nt),
+    }

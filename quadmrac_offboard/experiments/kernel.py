@@ -3,7 +3,7 @@
 ``run_kernel`` simulates one run and accumulates the tables' norms on the fly (so a batch
 of thousands of runs needs no traces); it can also record traces (control/trace.py's
 schema) for figures. ``run_many`` runs a batch in parallel (numba prange), one
-independent seeded stream each.
+independent seeded stream each, tracing the runs asked for.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from quadmrac_offboard.control.scoring import (
     MT_THETA_FINAL,
     MT_Z_FINAL,
     accumulate_sample,
+    accumulate_truth,
     track_theta_peak,
 )
 from quadmrac_offboard.control.step import control_step_into, reset_state
@@ -44,7 +45,11 @@ TM_DT = 2  # physics step (s)
 TM_METRIC_EVERY = 3  # physics steps per metric sample
 TM_SUP_START = 4  # first physics step of the sup norms
 TM_RECORD_EVERY = 5  # physics steps per trace row (0: no trace)
-N_TM = 6
+# 1: also accumulate the norms that need the true state (scoring.accumulate_truth). About
+# 25 ns per metric sample: 13 % of a 1 kHz step; a sweep that needs only the paper's norms
+# can turn it off (simulate_batch(truth=False)).
+TM_TRUTH = 6
+N_TM = 7
 
 # Per-run buffers of run_kernel: RK4 work and the loop's vectors (see scratch rows there).
 WORK_SHAPE = (6, N_X)
@@ -90,6 +95,7 @@ def run_kernel(
     metric_every = int(tm[TM_METRIC_EVERY])
     sup_start = int(tm[TM_SUP_START])
     record_every = int(tm[TM_RECORD_EVERY])
+    truth_on = tm[TM_TRUTH] != 0.0
     for q in range(N_X):
         x[q] = x0[q]
     metrics[:] = 0.0
@@ -112,6 +118,9 @@ def run_kernel(
             track_theta_peak(metrics, diag)
         if k % metric_every == 0:
             accumulate_sample(metrics, diag, theta_ideal, r4[R_Z] - x[X_Z], k >= sup_start)
+            if truth_on:
+                # the state before this step's RK4: the instant the measurement was taken at
+                accumulate_truth(metrics, diag, x, meas, k >= sup_start)
         if record_every > 0 and k % record_every == 0:
             j = k // record_every
             if j < n_rec:
@@ -149,12 +158,16 @@ def run_many(
     tm: np.ndarray,
     metrics: np.ndarray,
     rngs: np.ndarray,
+    recs: np.ndarray,
+    trace_of: np.ndarray,
 ) -> None:
-    """A batch: every per-run input carries a leading run axis (``tm`` is shared); no
-    traces are recorded."""
+    """A batch: every per-run input carries a leading run axis (``tm`` is shared). Run j
+    records its trace into ``recs[trace_of[j]]`` when trace_of[j] >= 0 (``recs``: traced
+    runs x rows x N_TRACE; rows at tm's record period), else none."""
     n = metrics.shape[0]
     for j in prange(n):
-        rec = np.zeros((0, N_TRACE))
+        k = trace_of[j]
+        rec = recs[k] if k >= 0 else np.zeros((0, N_TRACE))
         work = np.zeros(WORK_SHAPE)
         scratch = np.zeros(SCRATCH_SHAPE)
         run_kernel(

@@ -19,7 +19,7 @@ from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.control.build import ControllerVectors, axis_bounds, controller_for
 from quadmrac_offboard.control.reference import command_matrix
 from quadmrac_offboard.control.scoring import N_MT, RunMetrics, metrics_from_vector
-from quadmrac_offboard.control.trace import TR_T, column, empty_rows
+from quadmrac_offboard.control.trace import N_TRACE, TR_T, column, empty_rows
 from quadmrac_offboard.experiments.kernel import (
     N_TM,
     SCRATCH_SHAPE,
@@ -29,6 +29,7 @@ from quadmrac_offboard.experiments.kernel import (
     TM_N_STEPS,
     TM_RECORD_EVERY,
     TM_SUP_START,
+    TM_TRUTH,
     WORK_SHAPE,
     run_kernel,
     run_many,
@@ -39,6 +40,7 @@ from sim_bridge.plant_backend import initial_state, noise_stds, plant_from_confi
 
 # The batch model is the paper's plant driven by torques: it flies this output.
 BATCH_OUTPUT = "actuator"
+NO_SCALE = (1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -92,16 +94,22 @@ def timing_of(cfg: ExperimentConfig) -> np.ndarray:
     tm[TM_METRIC_EVERY] = metric_every
     tm[TM_SUP_START] = math.ceil(cfg.metrics.sup_after_s / dt - 1e-9)
     tm[TM_RECORD_EVERY] = _steps(cfg.metrics.record_period_s, dt, "metrics.record_period_s")
+    tm[TM_TRUTH] = 1.0
     return tm
 
 
 def prepare(
-    cfg: ExperimentConfig, designs: dict[Any, ControllerVectors] | None = None
+    cfg: ExperimentConfig,
+    designs: dict[Any, ControllerVectors] | None = None,
+    zeta_axis_scale: Sequence[float] = NO_SCALE,
 ) -> RunInputs:
     """Config -> kernel inputs (the controller designed from the nominal plant).
 
     ``designs`` memoises the design (Lyapunov solves, 0.4 ms per run) across the runs of a
-    batch that share plant, reference model and gains, as a grid over seeds does."""
+    batch that share plant, reference model and gains, as a grid over seeds does.
+    ``zeta_axis_scale`` scales ζ's std per axis (roll, pitch, yaw): the calibration's
+    process-disturbance readings give yaw its own level, as ``sensor.angle_axis_scale``
+    does for the sensor noise; the config has no such field for ζ (see docs/reproduction.md)."""
     if cfg.command.csv:
         raise QuadmracError(
             "command.csv is flown by quadmrac fly (and replay --reference config); the batch "
@@ -115,6 +123,7 @@ def prepare(
         designs[key] = controller_for(cfg, BATCH_OUTPUT)
     pz, s = cfg.perturbation, cfg.sensor
     zeta_std, sens_std = noise_stds(cfg)
+    zeta_std = zeta_std * np.repeat(np.asarray(zeta_axis_scale, dtype=float), 2)
     nm = noise_model(
         zeta_std,
         pz.zeta_max,
@@ -146,9 +155,19 @@ class RunResult:
         return self.trace[:, column(name)]
 
 
-def simulate(cfg: ExperimentConfig, record: bool = True) -> RunResult:
+def bounds_of(cfg: ExperimentConfig, ctrl: ControllerVectors | None = None) -> dict[str, Any]:
+    """c1, c2 per axis of a run (none for the laws without σ)."""
+    if not cfg.mrac.sigma > 0:
+        return {}
+    c = ctrl if ctrl is not None else controller_for(cfg, BATCH_OUTPUT)
+    return axis_bounds(c, cfg.mrac.sigma, cfg.perturbation.zeta_max)
+
+
+def simulate(
+    cfg: ExperimentConfig, record: bool = True, zeta_axis_scale: Sequence[float] = NO_SCALE
+) -> RunResult:
     """One closed-loop run of the batch model."""
-    ri = prepare(cfg)
+    ri = prepare(cfg, zeta_axis_scale=zeta_axis_scale)
     every = ri.record_every
     n_rec = (ri.n_steps + every - 1) // every if record else 0
     rec = empty_rows(n_rec)
@@ -174,28 +193,73 @@ def simulate(cfg: ExperimentConfig, record: bool = True) -> RunResult:
         np.zeros(SCRATCH_SHAPE),
     )
     metrics = metrics_from_vector(m, c.theta_ideal, ri.sample_period_s)
-    sigma = cfg.mrac.sigma if cfg.mrac.sigma > 0 else float("nan")
-    bounds = axis_bounds(c, sigma, cfg.perturbation.zeta_max) if sigma == sigma else {}
+    bounds = bounds_of(cfg, c)
     if record and metrics.diverged:
         rec = rec[~np.isnan(rec[:, TR_T])]
     return RunResult(cfg=cfg, metrics=metrics, trace=rec, bounds=bounds)
 
 
-def simulate_batch(cfgs: Sequence[ExperimentConfig]) -> list[RunMetrics]:
-    """Many runs in parallel (no traces). All must share dt, duration and sampling; each
-    run draws from its own stream (seed, index) so results do not depend on threads."""
+def simulate_batch(
+    cfgs: Sequence[ExperimentConfig],
+    zeta_axis_scales: Sequence[Sequence[float]] | None = None,
+    truth: bool = True,
+) -> list[RunMetrics]:
+    """Many runs in parallel (no traces), in the order given. Runs that share dt, duration
+    and sampling go to the parallel kernel together (a kernel call takes one timing); each
+    run draws from its own stream (seed, index) so results do not depend on threads.
+    ``zeta_axis_scales``: one per config (see :func:`prepare`), default none. ``truth``
+    False skips the true-state norms (NaN then; kernel.TM_TRUTH says what that saves)."""
+    return [r.metrics for r in simulate_many(cfgs, zeta_axis_scales, truth=truth)]
+
+
+def simulate_many(
+    cfgs: Sequence[ExperimentConfig],
+    zeta_axis_scales: Sequence[Sequence[float]] | None = None,
+    traced: Sequence[bool] | None = None,
+    truth: bool = True,
+) -> list[RunResult]:
+    """:func:`simulate_batch` with results: the runs flagged in ``traced`` are recorded
+    (at their metrics.record_period_s) in the same parallel call, the others get an empty
+    trace. A traced run equals :func:`simulate` of its config, bit for bit."""
     if not cfgs:
         return []
+    n = len(cfgs)
+    scales = zeta_axis_scales if zeta_axis_scales is not None else [NO_SCALE] * n
+    flags = list(traced) if traced is not None else [False] * n
+    if len(scales) != n or len(flags) != n:
+        raise ValueError("zeta_axis_scales and traced: one per config")
     designs: dict[Any, ControllerVectors] = {}
-    ris = [prepare(c, designs) for c in cfgs]
+    ris = [prepare(c, designs, z) for c, z in zip(cfgs, scales, strict=True)]
+    groups: dict[bytes, list[int]] = {}
+    for j, r in enumerate(ris):
+        key = r.tm.copy()
+        if not flags[j]:
+            key[TM_RECORD_EVERY] = 0  # an untraced run's record period does not matter
+        groups.setdefault(key.tobytes() + bytes([flags[j]]), []).append(j)
+    out: list[RunResult | None] = [None] * n
+    for idx in groups.values():
+        group = _run_group([ris[j] for j in idx], flags[idx[0]], truth)
+        for j, (m, rec) in zip(idx, group, strict=True):
+            c = ris[j].ctrl
+            out[j] = RunResult(cfg=cfgs[j], metrics=m, trace=rec, bounds=bounds_of(cfgs[j], c))
+    return [r for r in out if r is not None]
+
+
+def _run_group(
+    ris: list[RunInputs], traced: bool, truth: bool
+) -> list[tuple[RunMetrics, np.ndarray]]:
+    """One parallel kernel call over runs of the same timing, all traced or none."""
     r0 = ris[0]
-    for r in ris[1:]:
-        if not np.array_equal(r.tm, r0.tm):
-            raise ValueError("a batch must share run timing and metric sampling")
     n = len(ris)
     metrics = np.zeros((n, N_MT))
     tm = r0.tm.copy()
-    tm[TM_RECORD_EVERY] = 0
+    tm[TM_TRUTH] = 1.0 if truth else 0.0
+    every = r0.record_every
+    n_rec = (r0.n_steps + every - 1) // every if traced else 0
+    if not traced:
+        tm[TM_RECORD_EVERY] = 0
+    recs = np.full((n if traced else 1, n_rec, N_TRACE), np.nan)
+    trace_of = np.arange(n) if traced else np.full(n, -1)
     run_many(
         np.stack([r.pl for r in ris]),
         np.stack([r.ctrl.axp for r in ris]),
@@ -208,8 +272,14 @@ def simulate_batch(cfgs: Sequence[ExperimentConfig]) -> list[RunMetrics]:
         tm,
         metrics,
         np.stack([rng_mod.new_state(r.seed) for r in ris]),
+        recs,
+        trace_of,
     )
-    return [
-        metrics_from_vector(metrics[j], ris[j].ctrl.theta_ideal, r0.sample_period_s)
-        for j in range(n)
-    ]
+    out = []
+    for j in range(n):
+        m = metrics_from_vector(metrics[j], ris[j].ctrl.theta_ideal, r0.sample_period_s)
+        rec = recs[j] if traced else empty_rows(0)
+        if traced and m.diverged:
+            rec = rec[~np.isnan(rec[:, TR_T])]
+        out.append((m, rec))
+    return out
