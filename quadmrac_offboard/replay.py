@@ -49,6 +49,7 @@ import socket
 import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -663,10 +664,13 @@ def run_replay(
     for w in s["warnings"]:
         LOG.warning("%s", w)
     out.mkdir(parents=True, exist_ok=True)
-    write_trace_csv(out / "replay.csv", res.rows)
     (out / "replay_summary.json").write_text(json.dumps(s, indent=2) + "\n")
     starts = [p["t_start_s"] for p in s["sessions"]]
-    figs = replay_plots(res.rows, out, fmt, dpi, cfg.offboard.output, starts)
+    # The CSV's compiled formatter runs without the GIL: it is written beside the plots.
+    with ThreadPoolExecutor(1) as pool:
+        written = pool.submit(write_trace_csv, out / "replay.csv", res.rows)
+        figs = replay_plots(res.rows, out, fmt, dpi, cfg.offboard.output, starts)
+        written.result()
     v = s["vehicle"]
     who = f"system {v['sysid']}" if v.get("sysid") is not None else "the vehicle"
     print(

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from quadmrac_offboard.common.csv_text import rows_text
 from quadmrac_offboard.control.trace import TRACE_COLUMNS
 
 
@@ -19,17 +20,16 @@ def write_trace_csv(
 ) -> None:
     """Rows (one per sample) under a header of column names; 9 significant digits.
 
-    One ``%``-format per row over Python floats (a 10-minute 250 Hz replay is 8 M values:
-    2.6 s, against 6.3 s formatting them one by one); the text is the same as
-    ``f"{v:.9g}"`` per value (tests/test_replay.py checks it, NaN and ±inf included)."""
+    The values are formatted by a compiled kernel (common/csv_text.py: the same bytes as
+    ``f"{v:.9g}"`` per value, NaN and ±inf included, tested there and in
+    tests/test_replay.py), written in pieces of 20 000 rows (the text of a long trace at
+    once would be ~1 GB)."""
     rows = np.asarray(rows, dtype=np.float64).reshape(-1, len(columns))
-    fmt = ",".join(["%.9g"] * len(columns))
     with Path(path).open("w", newline="") as fh:
         csv.writer(fh).writerow(columns)
-        step = 20000  # rows per write: the text of all of them at once would be ~1 GB
-        for k in range(0, len(rows), step):
-            chunk = rows[k : k + step].tolist()
-            fh.write("".join([fmt % tuple(r) + "\r\n" for r in chunk]))
+    with Path(path).open("ab") as fb:
+        for piece in rows_text(rows):
+            fb.write(piece)
 
 
 class TraceWriter:
@@ -44,6 +44,7 @@ class TraceWriter:
         self._w.writerow(columns)
         self._block: list[np.ndarray] = []
         self.rows = 0
+        rows_text(np.zeros((1, len(columns))))  # load the compiled formatter before the flight
 
     def append(self, row: np.ndarray) -> None:
         self._block.append(row)
@@ -51,8 +52,8 @@ class TraceWriter:
             self.flush()
 
     def flush(self) -> None:
-        for row in self._block:
-            self._w.writerow([f"{v:.9g}" for v in row])
+        if self._block:
+            self._fh.write(b"".join(rows_text(np.vstack(self._block))).decode("ascii"))
         self.rows += len(self._block)
         self._block.clear()
         self._fh.flush()
