@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.common.codec import MavCodec, Signing
@@ -32,6 +31,7 @@ from quadmrac_offboard.common.transports import Transport, UdpTransport, transpo
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard.gate import SourceGate
+from quadmrac_offboard.offboard.latency import LatencyHistogram
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
 from quadmrac_offboard.results import TraceWriter, write_trace_csv
 
@@ -109,7 +109,7 @@ class FlyApp:
         # The vehicle's address: a UDP peer learnt from its datagrams (udpin) or given
         # (udpout); a stream has one other end.
         self.vehicle: Addr | None = None if self.link.listens and udp else ("", 0)
-        self.latencies: list[float] = []
+        self.latencies = LatencyHistogram()
         self.rx = 0
         self.tx = 0
         self.progress = progress
@@ -182,7 +182,7 @@ class FlyApp:
                 self._lock_address(addr)
             self._send(out)
             if out and f.msgid == 30 and s.phase == Phase.FLY:
-                self.latencies.append(time.perf_counter() - t_in)
+                self.latencies.add(time.perf_counter() - t_in)
                 if self._fly_t0 is None:
                     self._fly_t0 = t_in
                 self._fly_t1 = time.perf_counter()
@@ -397,7 +397,6 @@ class FlyApp:
     def summary(self) -> dict[str, Any]:
         s = self.session
         doc = s.summary()
-        lat = np.array(self.latencies) * 1e6 if self.latencies else np.zeros(1)
         doc["clock"] = "vehicle"
         doc["link"] = {
             "rx": self.rx,
@@ -414,8 +413,10 @@ class FlyApp:
         if isinstance(self.endpoint, FaultyEndpoint):
             doc["link"]["faults"] = {"profile": self.fault_profile, **self.endpoint.stats()}
         doc["latency_us"] = {
-            "p50": float(np.percentile(lat, 50)),
-            "p99": float(np.percentile(lat, 99)),
+            "p50": self.latencies.percentile_us(50),
+            "p99": self.latencies.percentile_us(99),
+            "max": self.latencies.max_s * 1e6,
+            "samples": len(self.latencies),
         }
         wall = self._fly_t1 - self._fly_t0 if self._fly_t0 is not None else 0.0
         doc["flight_wall_s"] = wall

@@ -107,7 +107,7 @@ class MavsdkFlyApp(FlyApp):
         out = self.session.on_frame(f, time.monotonic())
         self._send(out)
         if t_in is not None and out and self.session.phase == Phase.FLY:
-            self.latencies.append(time.perf_counter() - t_in)
+            self.latencies.add(time.perf_counter() - t_in)
             if self._fly_t0 is None:
                 self._fly_t0 = t_in
             self._fly_t1 = time.perf_counter()
