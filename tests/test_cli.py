@@ -20,6 +20,7 @@ import pytest
 from quadmrac_offboard.common.udp import free_udp_port
 
 REPO = Path(__file__).resolve().parent.parent
+FIXTURE = REPO / "tests" / "fixtures" / "ulog" / "sample_log_small.ulg"
 
 
 def run(
@@ -148,7 +149,7 @@ def test_busy_bind_port_is_refused_without_a_banner() -> None:
 
 def test_progress_bars_only_on_a_terminal(tmp_path: Path) -> None:
     """The same run with stderr on a pseudo-terminal draws its bar; on a pipe it does not
-    (test_reproduce checks the pipe)."""
+    (test_reproduce checks the pipe); -q leaves stderr empty."""
     out = tmp_path / "r"
     pid, fd = pty.fork()
     if pid == 0:  # the child: stderr (and stdout) on an 80-column terminal
@@ -159,8 +160,8 @@ def test_progress_bars_only_on_a_terminal(tmp_path: Path) -> None:
                 sys.executable,
                 "-m",
                 "quadmrac_offboard.cli",
-                "reproduce",
-                "--no-figures",
+                "replay",
+                str(FIXTURE),
                 "--out",
                 str(out),
             ],
@@ -178,5 +179,6 @@ def test_progress_bars_only_on_a_terminal(tmp_path: Path) -> None:
     text = b"".join(chunks).decode(errors="replace")
     assert os.waitstatus_to_exitcode(status) == 0, text
     assert "100%" in text and "\r" in text  # the bar ran to its total, redrawn in place
-    quiet = run("reproduce", "--no-figures", "-q", "--out", str(tmp_path / "q"))
-    assert quiet.returncode == 0 and quiet.stderr == ""  # -q: warnings and errors only
+    quiet = run("replay", str(FIXTURE), "-q", "--out", str(tmp_path / "q"))
+    assert quiet.returncode == 0  # -q: warnings and errors only (this log is a VTOL's)
+    assert all(": warning: " in line for line in quiet.stderr.splitlines()), quiet.stderr

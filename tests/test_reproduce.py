@@ -30,6 +30,7 @@ KEYS = {
 SEEDED = ("e_norm_discrete", "theta_err_norm_discrete", "e_true_norm_discrete", "theta_hat_final")
 
 
+@pytest.mark.slow  # the whole reproduction: 50 s on an idle machine, 2 min under load
 def test_reproduce_writes_tables_and_figures(tmp_path: Path) -> None:
     out = tmp_path / "rep"
     proc = subprocess.run(
