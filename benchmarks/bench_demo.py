@@ -1,11 +1,17 @@
-"""The demo's wall time and the controller's latency: `python benchmarks/bench_demo.py`.
+"""The demo's wall time and the controller's latency.
 
-Runs `quadmrac demo` (lockstep, 50 s flight) three times and prints medians of the wall
-time, the flight-only rate (simulated seconds per wall second) and the controller's
-telemetry-to-setpoint latency (from summary.json)."""
+    python benchmarks/bench_demo.py [--realtime] [--runs 3]
+
+Runs `quadmrac demo` (lockstep, or on the wall clock with --realtime; a 50 s flight) and
+prints medians of the wall time, the flight-only rate (simulated seconds per wall second)
+and the controller's telemetry-to-setpoint latency (summary.json's latency_us: from the
+moment the controller's process reads a datagram holding an ATTITUDE to the moment its
+setpoint is handed to the socket; the kernel's wake-up of the process is not in it, see
+bench_realtime.py for the wire's jitter)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import statistics
 import subprocess
@@ -16,8 +22,12 @@ from pathlib import Path
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--realtime", action="store_true", help="fly on the wall clock")
+    ap.add_argument("--runs", type=int, default=3)
+    args = ap.parse_args()
     walls, p50, p99, speed = [], [], [], []
-    for _ in range(3):
+    for _ in range(args.runs):
         out = Path(tempfile.mkdtemp())
         t = time.perf_counter()
         subprocess.run(
@@ -30,6 +40,7 @@ def main() -> None:
                 str(out),
                 "--quiet",
                 "--no-compare",
+                *(["--realtime"] if args.realtime else []),
             ],
             check=True,
             stdout=subprocess.DEVNULL,
@@ -39,17 +50,18 @@ def main() -> None:
         p50.append(s["latency_us"]["p50"])
         p99.append(s["latency_us"]["p99"])
         speed.append(s["speed_vs_real_time"])
+    clock = "real time" if args.realtime else "lockstep"
     print(
-        "demo wall (50 s flight, lockstep, incl. process start): "
+        f"demo wall (50 s flight, {clock}, incl. process start): "
         f"median {statistics.median(walls):.2f} s"
     )
     print(
-        "lockstep flight only (first to last control step): "
+        f"{clock} flight only (first to last control step): "
         f"median {statistics.median(speed):.1f}x real time"
     )
     print(
         f"controller latency ATTITUDE -> setpoint: p50 {statistics.median(p50):.0f} us, "
-        f"p99 {statistics.median(p99):.0f} us"
+        f"p99 {statistics.median(p99):.0f} us (runs: {', '.join(f'{x:.0f}' for x in p99)})"
     )
 
 

@@ -119,6 +119,7 @@ class FlyApp:
         self._bar_t = 0.0
         self._fly_t0: float | None = None  # wall time of the first and last flight step
         self._fly_t1 = 0.0
+        self._fly_vt = 0.0  # the flight's vehicle time at its last step (not the landing's)
         self.gcs_peers: dict[Addr, float] = {}
         self._timer: asyncio.TimerHandle | None = None
         self._timer_at = math.inf
@@ -186,6 +187,7 @@ class FlyApp:
                 if self._fly_t0 is None:
                     self._fly_t0 = t_in
                 self._fly_t1 = time.perf_counter()
+                self._fly_vt = s.flight_time()
         self._send_gcs()
         self._after_input()
 
@@ -420,7 +422,7 @@ class FlyApp:
         }
         wall = self._fly_t1 - self._fly_t0 if self._fly_t0 is not None else 0.0
         doc["flight_wall_s"] = wall
-        doc["speed_vs_real_time"] = s.flight_time() / wall if wall > 0 else 0.0
+        doc["speed_vs_real_time"] = self._fly_vt / wall if wall > 0 else 0.0
         doc["failsafes"] = [
             e for e in s.events if e["kind"] in ("left_offboard", "link_lost", "vehicle")
         ]

@@ -111,6 +111,7 @@ class MavsdkFlyApp(FlyApp):
             if self._fly_t0 is None:
                 self._fly_t0 = t_in
             self._fly_t1 = time.perf_counter()
+            self._fly_vt = self.session.flight_time()
         self._after_input()
 
     def _heartbeat(self) -> None:
