@@ -238,6 +238,9 @@ class JsbsimPlant:
     def measurement(self) -> np.ndarray:
         return self._x + self.noise
 
+    def horizontal(self) -> np.ndarray:
+        return np.zeros(4)
+
     def thrust_n(self) -> float:
         return sum(float(self.fdm[f"propulsion/engine[{i}]/thrust-lbs"]) for i in range(4)) * LBF
 

@@ -72,6 +72,9 @@ class PlantBackend(Protocol):
     def measurement(self) -> np.ndarray:
         """The same with the sensor noise model applied."""
 
+    def horizontal(self) -> np.ndarray:
+        """[north, east, v_north, v_east] (m, m/s), NED from the take-off point."""
+
     def thrust_n(self) -> float:
         """Total rotor thrust now (N)."""
 
@@ -223,6 +226,9 @@ class PaperPlant:
     def measurement(self) -> np.ndarray:
         measure(self.x, self.dr, self._meas)
         return self._meas.copy()
+
+    def horizontal(self) -> np.ndarray:
+        return np.zeros(4)
 
     def thrust_n(self) -> float:
         if self.pl[PL_MODEL] == MODEL_DECENTRALIZED:

@@ -22,15 +22,17 @@ from pathlib import Path
 from typing import Any
 
 from quadmrac_offboard.common.codec import MavCodec, Signing
-from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.tlog import TlogWriter
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
-from sim_bridge.autopilot import Autopilot
+from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
 from sim_bridge.vehicle_faults import VehicleFaults
 
-SETPOINT_IDS = (82, 139)  # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET
+# SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
+SETPOINT_IDS = (82, 139, 84, 86)
+GCS_BIND = ("0.0.0.0", 18570)  # PX4 SITL's GCS link binds 18570 and sends to 14550
 PEER_EXPIRY_S = 10.0
 LOCKSTEP_BUSY_POLL_S = 0.002  # lockstep: poll this long for the next setpoint (udp.py)
 DATAGRAM_MAX = 1400  # bytes of frames per datagram: under the Ethernet MTU, as PX4 keeps it
@@ -67,6 +69,15 @@ def batch_frames(raws: list[bytes]) -> list[tuple[bytes, list[bytes]]]:
     return out
 
 
+DEFAULT_CONFIG = "px4.toml"  # `quadmrac sim`'s vehicle: PX4's defaults, no sensor noise
+
+
+def default_config() -> ExperimentConfig:
+    """The simulator's own default configuration (configs/px4.toml); the paper's setup
+    (paper.toml) is for the reproduction and the demo."""
+    return load_config(bundled_config_path(DEFAULT_CONFIG))
+
+
 def make_plant(cfg: ExperimentConfig, backend: str) -> PlantBackend:
     if backend == "paper":
         return PaperPlant(cfg)
@@ -95,7 +106,7 @@ class SimServer:
 
     def __init__(
         self,
-        cfg: ExperimentConfig,
+        cfg: ExperimentConfig | None = None,
         *,
         bind: Addr = ("0.0.0.0", 14580),
         remote: Addr | None = ("127.0.0.1", 14540),
@@ -107,9 +118,15 @@ class SimServer:
         signing: Signing | None = None,
         require_signed: bool = False,
         faults: FaultProfile | None = None,
+        gcs: Addr | None = None,
+        gcs_bind: Addr = GCS_BIND,
     ) -> None:
+        """``gcs``: where the ground-station link sends first (PX4 SITL: 127.0.0.1:14550,
+        where QGroundControl listens), None for no GCS link; it binds ``gcs_bind`` (PX4:
+        18570; a free port if that is taken, so two simulators can run side by side)."""
         if clock not in ("realtime", "lockstep"):
             raise ValueError(f"--clock: expected realtime or lockstep, got {clock!r}")
+        cfg = cfg if cfg is not None else default_config()
         self.cfg = cfg
         self.plant = make_plant(cfg, backend)
         warm_up(self.plant)
@@ -117,12 +134,20 @@ class SimServer:
             VehicleFaults(faults.sensor, faults.plant, faults.seed) if faults is not None else None
         )
         self.fault_profile = faults.name if faults is not None else None
-        self.ap = Autopilot(cfg, self.plant, self.vehicle_faults)
+        self.ap = Autopilot(cfg, self.plant, self.vehicle_faults, gcs_link=gcs is not None)
         self.codec = MavCodec(
+            cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
+        )
+        # The GCS link is a second mavlink instance: its own sequence numbers and peers.
+        self.gcs_codec = MavCodec(
             cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
         )
         self.bind = bind
         self.remote = remote
+        self.gcs = gcs
+        self.gcs_bind = gcs_bind
+        self.gcs_endpoint = UdpEndpoint() if gcs is not None else None
+        self.gcs_peers: dict[Addr, float] = {}
         self.clock = clock
         self.tlog = TlogWriter(tlog) if tlog else None
         self.duration_steps = None if duration_s is None else steps_of(duration_s, self.plant.dt)
@@ -139,25 +164,32 @@ class SimServer:
 
     # ------------------------------------------------------------------ wire
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        self._receive(data, addr, LINK_ONBOARD)
+
+    def _on_gcs_datagram(self, data: bytes, addr: Addr) -> None:
+        self._receive(data, addr, LINK_GCS)
+
+    def _receive(self, data: bytes, addr: Addr, link: int) -> None:
         now = time.monotonic()
         self.stats.rx_datagrams += 1
         if self.tlog is not None:
             self.tlog.write_datagram(data)
         self.stats.peers.add(addr)
-        self.peers[addr] = now
+        (self.peers if link == LINK_ONBOARD else self.gcs_peers)[addr] = now
         if not self.heard_client:
             self.heard_client = True
             self.ap.outbox[:0] = self._held
             self._held = []
             self.flush()
         stepped = False
-        for f in self.codec.feed(data):
+        codec = self.codec if link == LINK_ONBOARD else self.gcs_codec
+        for f in codec.feed(data):
             self.stats.rx_frames += 1
             if f.sysid == self.ap.sysid and f.compid == self.ap.compid:
                 self.ap.rejects["frame with our own ids"] += 1
                 continue
             before = self.ap.offboard_sp.t_s
-            self.ap.handle(f)
+            self.ap.handle(f, link)
             if (
                 self.clock == "lockstep"
                 and f.msgid in SETPOINT_IDS
@@ -169,15 +201,20 @@ class SimServer:
         if not stepped:
             self.flush()
 
-    def _targets(self) -> list[Addr]:
+    @staticmethod
+    def _partners(peers: dict[Addr, float], remote: Addr | None) -> list[Addr]:
+        """The link's remote plus every address heard on it in the last PEER_EXPIRY_S."""
         now = time.monotonic()
-        for a, seen in list(self.peers.items()):
-            if now - seen > PEER_EXPIRY_S and a != self.remote:
-                del self.peers[a]
-        out = list(self.peers)
-        if self.remote is not None and self.remote not in self.peers:
-            out.append(self.remote)
+        for a, seen in list(peers.items()):
+            if now - seen > PEER_EXPIRY_S and a != remote:
+                del peers[a]
+        out = list(peers)
+        if remote is not None and remote not in peers:
+            out.append(remote)
         return out
+
+    def _targets(self) -> list[Addr]:
+        return self._partners(self.peers, self.remote)
 
     def flush(self) -> None:
         """Pack everything the autopilot queued and send it to every partner, several frames
@@ -185,21 +222,37 @@ class SimServer:
         one wake-up of the client per instant instead of one per message."""
         self._send_batches(self._pack_batches())
 
-    def _pack_batches(self) -> list[tuple[bytes, list[bytes]]]:
-        """The autopilot's queue packed: (datagram, its frames) up to DATAGRAM_MAX each."""
-        if not self.ap.outbox:
-            return []
-        msgs, self.ap.outbox = self.ap.outbox, []
-        raws = [self.codec.pack(m) for m in msgs]
-        self.stats.tx_frames += len(raws)
-        return batch_frames(raws)
+    def _pack_batches(self) -> list[tuple[int, bytes, list[bytes]]]:
+        """The autopilot's queues packed: (link, datagram, its frames) up to DATAGRAM_MAX
+        bytes each. With the MAVLink signal failed (INJECT_FAILURE) nothing leaves."""
+        out: list[tuple[int, bytes, list[bytes]]] = []
+        if self.ap.outbox:
+            msgs, self.ap.outbox = self.ap.outbox, []
+            if not self.ap.injected.mavlink_off:
+                raws = [self.codec.pack(m) for m in msgs]
+                self.stats.tx_frames += len(raws)
+                out += [(LINK_ONBOARD, d, fr) for d, fr in batch_frames(raws)]
+        if self.ap.gcs_outbox:
+            msgs, self.ap.gcs_outbox = self.ap.gcs_outbox, []
+            if not self.ap.injected.mavlink_off and self.gcs_endpoint is not None:
+                raws = [self.gcs_codec.pack(m) for m in msgs]
+                self.stats.tx_frames += len(raws)
+                out += [(LINK_GCS, d, fr) for d, fr in batch_frames(raws)]
+        return out
 
-    def _send_batches(self, batches: list[tuple[bytes, list[bytes]]]) -> None:
+    def _send_batches(self, batches: list[tuple[int, bytes, list[bytes]]]) -> None:
         if not batches:
             return
         targets = self._targets()
-        for data, frames in batches:
-            self._send(data, targets)
+        gcs_targets = self._partners(self.gcs_peers, self.gcs) if self.gcs_endpoint else []
+        for link, data, frames in batches:
+            if link == LINK_ONBOARD:
+                self._send(data, targets)
+            else:
+                assert self.gcs_endpoint is not None
+                self.stats.tx_datagrams += 1
+                for a in gcs_targets:
+                    self.gcs_endpoint.send(data, a)
             if self.tlog is not None:
                 for raw in frames:
                     self.tlog.write(raw)
@@ -272,7 +325,7 @@ class SimServer:
             now = time.monotonic()
             if not self.heard_client:
                 if now - last_hb >= 1.0:
-                    self.ap.outbox.append(self.ap.make_message(0))
+                    self._boot_heartbeat()
                     self.flush()
                     last_hb = now
                 continue
@@ -285,13 +338,19 @@ class SimServer:
         # run: keep it out of the collector's full passes, which would pause the clock.
         gc.freeze()
         await self.endpoint.open(self.bind, self._on_datagram)
+        if self.gcs_endpoint is not None:
+            try:
+                await self.gcs_endpoint.open(self.gcs_bind, self._on_gcs_datagram)
+            except OSError:  # another simulator holds 18570: any free port, as PX4 + N
+                await self.gcs_endpoint.open((self.gcs_bind[0], 0), self._on_gcs_datagram)
         if self.clock == "lockstep":
             self.endpoint.set_busy_poll(LOCKSTEP_BUSY_POLL_S)
         if self.clock == "lockstep":
             # Only the heartbeat until someone answers: the t = 0 telemetry waits for the
             # first client, so what a client receives does not depend on when it started.
             self._held, self.ap.outbox = self.ap.outbox, []
-            self.ap.outbox.append(self.ap.make_message(0))
+            self.ap.gcs_outbox = []
+            self._boot_heartbeat()
         self.flush()  # the boot heartbeat (and, in real time, the first telemetry)
         self._last_advance = time.monotonic()
         task = asyncio.create_task(
@@ -305,9 +364,22 @@ class SimServer:
                 await task
             self.flush()
             self.endpoint.close()
+            if self.gcs_endpoint is not None:
+                self.gcs_endpoint.close()
             if self.tlog is not None:
                 self.tlog.close()
         return self.report()
+
+    def _boot_heartbeat(self) -> None:
+        hb = self.ap.make_message(0)
+        self.ap.outbox.append(hb)
+        if self.gcs_endpoint is not None:
+            self.ap.gcs_outbox.append(hb)
+
+    @property
+    def gcs_local(self) -> Addr | None:
+        """The GCS link's bound address (after run() opened it)."""
+        return self.gcs_endpoint.local if self.gcs_endpoint is not None else None
 
     def stop(self) -> None:
         self._done.set()
@@ -338,4 +410,5 @@ class SimServer:
             "vehicle_faults": None if self.vehicle_faults is None else self.vehicle_faults.report(),
             "armed": ap.armed,
             "mode": ap.mode_name,
+            "gcs": None if self.gcs_local is None else f"{self.gcs_local[0]}:{self.gcs_local[1]}",
         }

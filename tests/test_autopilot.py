@@ -10,7 +10,7 @@ import pytest
 
 from quadmrac_offboard.common.config import load_config
 from quadmrac_offboard.common.params import INT32, REAL32
-from sim_bridge.autopilot import AUTO, OFFBOARD, POSCTL, SUB_LAND, Autopilot
+from sim_bridge.autopilot import AUTO, OFFBOARD, SUB_LAND, SUB_RTL, Autopilot
 from sim_bridge.plant_backend import PaperPlant
 from tests.mav_harness import Client
 
@@ -66,55 +66,89 @@ def test_boot_heartbeat_is_px4_quadrotor_at_1hz(ap: Autopilot) -> None:
     boot = drain(ap)
     hb = of_type(boot, "HEARTBEAT")[0]
     assert (hb.type, hb.autopilot) == (2, 12)  # MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4
-    assert hb.custom_mode == POSCTL << 16 and hb.base_mode & 1 and not hb.base_mode & 128
+    # PX4 without RC boots in HOLD (AUTO.LOITER): custom 0x03040000, base_mode 29
+    assert hb.custom_mode == 0x03040000 and hb.base_mode == 29
+    assert hb.system_status == 3  # STANDBY: the preflight checks pass
     ap.advance(round(3.0 / ap.dt))
     assert len(of_type(drain(ap), "HEARTBEAT")) == 3
 
 
-def test_offboard_needs_a_stream_of_at_least_one_second(ap: Autopilot, gcs: Client) -> None:
-    assert acks(command(ap, gcs, 176, 1, OFFBOARD), 176) == [2]  # no stream: denied
-    stream(ap, gcs, 0.6)
-    assert acks(command(ap, gcs, 176, 1, OFFBOARD), 176) == [2]  # too short
-    stream(ap, gcs, 0.6)
+def _setpoint(ap: Autopilot, gcs: Client, thrust: float = 0.0) -> None:
+    ap.handle(
+        gcs.frame(
+            gcs.mav.set_actuator_control_target_encode(
+                0, 0, 1, 1, [0.0, 0.0, 0.0, thrust, 0, 0, 0, 0]
+            )
+        )
+    )
+
+
+def test_offboard_while_disarmed_is_accepted_arming_needs_a_fresh_setpoint(
+    ap: Autopilot, gcs: Client
+) -> None:
+    # UserModeIntention.cpp: disarmed, every mode change is accepted, stream or not.
     out = command(ap, gcs, 176, 1, OFFBOARD)
     assert acks(out, 176) == [0]
     assert of_type(out, "HEARTBEAT")[-1].custom_mode == OFFBOARD << 16
+    out = command(ap, gcs, 400, 1)
+    assert acks(out, 400) == [1]  # TEMPORARILY_REJECTED: no offboard signal
+    assert any("offboard signal" in m.text for m in of_type(out, "STATUSTEXT"))
+    _setpoint(ap, gcs)  # one setpoint is a signal (offboardCheck.cpp: no duration)
+    assert acks(command(ap, gcs, 400, 1), 400) == [0] and ap.armed
 
 
-def test_slow_stream_is_not_a_stream(ap: Autopilot, gcs: Client) -> None:
-    stream(ap, gcs, 3.0, every=250)  # one setpoint per second: below 2 Hz
-    assert acks(command(ap, gcs, 176, 1, OFFBOARD), 176) == [2]
+def test_one_setpoint_then_offboard_at_once_as_mavsdk_does(ap: Autopilot, gcs: Client) -> None:
+    assert acks(command(ap, gcs, 400, 1), 400) == [0]  # arms in HOLD, on the ground
+    _setpoint(ap, gcs)
+    assert acks(command(ap, gcs, 176, 1, OFFBOARD), 176) == [0]
+    assert ap.mode == (OFFBOARD, 0)
+
+
+def test_armed_offboard_needs_a_setpoint_newer_than_com_of_loss_t(
+    ap: Autopilot, gcs: Client
+) -> None:
+    assert acks(command(ap, gcs, 400, 1), 400) == [0]
+    _setpoint(ap, gcs)
+    ap.advance(round(1.2 / ap.dt))  # older than COM_OF_LOSS_T = 1 s
+    out = command(ap, gcs, 176, 1, OFFBOARD)
+    assert acks(out, 176) == [1] and ap.mode == (AUTO, 3)  # TEMPORARILY_REJECTED, HOLD
+    assert any("denied" in m.text for m in of_type(out, "STATUSTEXT"))
 
 
 def test_arm_rules_and_disarm_in_air_denied(ap: Autopilot, gcs: Client) -> None:
-    assert acks(command(ap, gcs, 400, 7), 400) == [2]  # param1 not 0/1
-    stream(ap, gcs, 1.2)
+    out = command(ap, gcs, 400, 7)  # param1 not 0/1: Commander answers with no ACK
+    assert acks(out, 400) == [] and not ap.armed
+    stream(ap, gcs, 0.2)
     command(ap, gcs, 176, 1, OFFBOARD)
     assert acks(command(ap, gcs, 400, 1), 400) == [0]
     assert ap.armed
     stream(ap, gcs, 1.5, thrust=0.7, every=1)  # climbs: 28 N against 17.6 N of weight
     assert not ap.landed and ap.plant.truth()[6] > 0.3
     out = command(ap, gcs, 400, 0)
-    assert acks(out, 400) == [2] and ap.armed
+    assert acks(out, 400) == [1] and ap.armed  # TEMPORARILY_REJECTED
     assert any("not landed" in m.text for m in of_type(out, "STATUSTEXT"))
     assert acks(command(ap, gcs, 400, 0, 21196), 400) == [0] and not ap.armed  # forced
 
 
-def test_arming_in_offboard_without_setpoints_is_denied(ap: Autopilot, gcs: Client) -> None:
-    stream(ap, gcs, 1.2)
+def test_disarmed_offboard_without_setpoints_stays_offboard(ap: Autopilot, gcs: Client) -> None:
+    stream(ap, gcs, 0.2)
     command(ap, gcs, 176, 1, OFFBOARD)
-    ap.advance(round(2.0 / ap.dt))  # stream stopped: offboard lost, mode falls back
-    assert ap.mode[0] != OFFBOARD
+    ap.advance(round(2.0 / ap.dt))  # stream stopped: PX4 has no failsafe while disarmed
+    assert ap.mode[0] == OFFBOARD and ap.failsafes == []
 
 
-@pytest.mark.parametrize(("action", "mode"), [(0, (POSCTL, 0)), (4, (AUTO, SUB_LAND))])
+@pytest.mark.parametrize(
+    ("action", "mode"),
+    [(0, (AUTO, SUB_RTL)), (4, (AUTO, SUB_LAND)), (5, (AUTO, 3))],
+    ids=["position-without-rc-returns", "land", "hold"],
+)
 def test_offboard_loss_failsafe(
     ap: Autopilot, gcs: Client, action: int, mode: tuple[int, int]
 ) -> None:
     ap.handle(
         gcs.frame(gcs.mav.param_set_encode(1, 1, b"COM_OBL_RC_ACT", _int_bits(action), INT32))
     )
-    stream(ap, gcs, 1.2, thrust=0.0)
+    stream(ap, gcs, 0.2, thrust=0.0)
     command(ap, gcs, 176, 1, OFFBOARD)
     command(ap, gcs, 400, 1)
     stream(ap, gcs, 2.0, thrust=0.5, every=1)
@@ -126,10 +160,13 @@ def test_offboard_loss_failsafe(
     assert len(lost) == 1 and 1.0 < lost[0].t_s - t_last <= 1.0 + 2 * PERIOD * ap.dt
     assert any("offboard lost" in m.text for m in of_type(out, "STATUSTEXT"))
     assert ap.mode == mode
+    hb = of_type(out, "HEARTBEAT")[-1]
+    assert hb.system_status == 5  # CRITICAL: armed and in failsafe
     if action == 4:  # Land: descends, detects the landing and disarms by itself
         ap.advance(round(15.0 / ap.dt))
         assert not ap.armed and ap.landed
-        assert [e.kind for e in ap.events][-2:] == ["landed", "disarmed"]
+        assert [e.kind for e in ap.events][-3:] == ["landed", "disarmed", "mode_restored"]
+        assert ap.mode == (OFFBOARD, 0)  # PX4: back to the mode before the failsafe
 
 
 def _int_bits(v: int) -> float:
@@ -144,6 +181,9 @@ def test_parameter_protocol(ap: Autopilot, gcs: Client) -> None:
     vals = of_type(drain(ap), "PARAM_VALUE")
     names = [v.param_id for v in vals]
     assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "SIM_MASS", "SIM_JX"} <= set(names)
+    # PX4 ends the list with _HASH_CHECK (index 0xFFFF), not counted in param_count
+    assert names[-1] == "_HASH_CHECK" and vals[-1].param_index == 0xFFFF
+    vals = vals[:-1]
     assert all(v.param_count == len(vals) for v in vals)
     assert [v.param_index for v in vals] == list(range(len(vals)))
 
@@ -166,7 +206,7 @@ def test_message_interval_sets_the_rate(ap: Autopilot, gcs: Client) -> None:
     assert acks(command(ap, gcs, 511, 30, 1000), 511) == [0]  # ATTITUDE at 1 kHz
     ap.advance(round(1.0 / ap.dt))
     assert len(of_type(drain(ap), "ATTITUDE")) == 1000
-    assert acks(command(ap, gcs, 511, 30, 500), 511) == [2]  # 2 kHz: refused
+    assert acks(command(ap, gcs, 511, 30, 500), 511) == [2]  # 2 kHz: refused (DENIED)
     assert acks(command(ap, gcs, 511, 30, -1), 511) == [0]
     ap.advance(round(0.5 / ap.dt))
     assert of_type(drain(ap), "ATTITUDE") == []
@@ -184,7 +224,7 @@ def test_requests_answered(ap: Autopilot, gcs: Client) -> None:
 
 
 def test_hostile_fields_are_counted_not_acted_on(ap: Autopilot, gcs: Client) -> None:
-    stream(ap, gcs, 1.2)
+    stream(ap, gcs, 0.2)
     command(ap, gcs, 176, 1, OFFBOARD)
     command(ap, gcs, 400, 1)
     before = ap.offboard_sp.values.copy()
@@ -207,7 +247,7 @@ def test_hostile_fields_are_counted_not_acted_on(ap: Autopilot, gcs: Client) -> 
 
 
 def test_attitude_setpoint_tilts_through_the_inner_loops(ap: Autopilot, gcs: Client) -> None:
-    stream(ap, gcs, 1.2)
+    stream(ap, gcs, 0.2)
     command(ap, gcs, 176, 1, OFFBOARD)
     command(ap, gcs, 400, 1)
     from quadmrac_offboard.common.kinematics import euler_to_quaternion

@@ -12,7 +12,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
-from quadmrac_offboard.offboard.demo import free_udp_port
+from quadmrac_offboard.common.udp import free_udp_port
 
 REPO = Path(__file__).resolve().parent.parent
 

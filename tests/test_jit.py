@@ -16,7 +16,7 @@ from quadmrac_offboard.control.step import control_step_into, reset_state
 def test_options_follow_what_numba_offers() -> None:
     assert jit.compile_options(True) == {"cache": True, "_nrt": False}
     assert jit.compile_options(False) == {"cache": True}
-    assert jit.OPTIONS == jit.compile_options(jit.has_nrt_option())
+    assert jit.compile_options(jit.has_nrt_option()) == jit.OPTIONS
     # the numba this project pins has it (pyproject bounds the version)
     assert jit.has_nrt_option()
 

@@ -84,14 +84,15 @@ def test_pymavlink_flies_the_vehicle(sim: Sim) -> None:
     sim.conn.mav.param_request_list_send(1, 1)
     names = set()
     t = time.time()
-    while time.time() - t < 3 and len(names) < 20:
+    while time.time() - t < 3 and "_HASH_CHECK" not in names:
         m = sim.conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.5)
         if m is not None:
             names.add(m.param_id)
-    assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "SIM_MASS"} <= names
-    assert sim.command(176, 1, 6).result == 2  # OFFBOARD without a stream: denied
-    stream_for(sim, 1.3, 0.0)
+    assert {"COM_OF_LOSS_T", "COM_OBL_RC_ACT", "SIM_MASS", "_HASH_CHECK"} <= names
+    # PX4: disarmed, OFFBOARD is accepted without a stream; arming in it is not
     assert sim.command(176, 1, 6).result == 0
+    assert sim.command(400, 1).result == 1  # TEMPORARILY_REJECTED: no offboard signal
+    stream_for(sim, 0.3, 0.0)
     assert sim.command(400, 1).result == 0
     stream_for(sim, 1.5, 0.6)
     sim.conn.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=2)
@@ -100,7 +101,7 @@ def test_pymavlink_flies_the_vehicle(sim: Sim) -> None:
     time.sleep(1.6)  # stop streaming: the offboard-loss failsafe must fire
     rep = sim.stop()
     kinds = [e["kind"] for e in rep["events"]]
-    assert kinds[:2] == ["mode", "armed"] and "offboard_lost" in kinds
+    assert kinds[:3] == ["mode", "arm_denied", "armed"] and "offboard_lost" in kinds
     # The tlog holds both directions and pymavlink reads it back.
     log = mavutil.mavlink_connection(str(sim.tlog))
     types = set()

@@ -40,6 +40,18 @@ class PlantConfig:
     )
     gyroscopic: bool = param(True, doc="include the rotor gyroscopic term Jr ϖr")
     ground: bool = param(True, doc="keep z >= 0 (a floor at z = 0)")
+    # Translation (x north, y east): driven by the same thrust vector, never fed back into
+    # the attitude and altitude equations (so the paper's path is unchanged).
+    drag_xy_ns_m: float = param(
+        0.0, unit="N·s/m", doc="linear horizontal drag on the airspeed (velocity - wind)", ge=0
+    )
+    wind_ned_mps: tuple[float, ...] = param(
+        (0.0, 0.0), unit="m/s", doc="steady wind towards north, east", length=2
+    )
+    gust_std_mps: float = param(
+        0.0, unit="m/s", doc="gusts: std of a first-order Gauss-Markov wind per axis", ge=0
+    )
+    gust_tau_s: float = param(2.0, unit="s", doc="gusts: correlation time", gt=0)
 
     def validate(self, path: str) -> None:
         if self.rotor_min_rad_s >= self.rotor_max_rad_s:
@@ -261,6 +273,26 @@ class VehicleConfig:
     rate_global_position_hz: float = param(10.0, unit="Hz", doc="GLOBAL_POSITION_INT", ge=0)
     rate_altitude_hz: float = param(10.0, unit="Hz", doc="ALTITUDE", ge=0)
     rate_highres_imu_hz: float = param(50.0, unit="Hz", doc="HIGHRES_IMU", ge=0)
+    rate_gps_raw_hz: float = param(10.0, unit="Hz", doc="GPS_RAW_INT (the GPS's fix rate)", ge=0)
+    rate_vfr_hud_hz: float = param(4.0, unit="Hz", doc="VFR_HUD", ge=0)
+    rate_odometry_hz: float = param(0.0, unit="Hz", doc="ODOMETRY (PX4 onboard link: 30)", ge=0)
+    rate_sys_status_hz: float = param(1.0, unit="Hz", doc="SYS_STATUS", ge=0)
+    rate_extended_sys_state_hz: float = param(1.0, unit="Hz", doc="EXTENDED_SYS_STATE", ge=0)
+    rate_battery_hz: float = param(1.0, unit="Hz", doc="BATTERY_STATUS", ge=0)
+    rate_position_target_hz: float = param(
+        0.0, unit="Hz", doc="POSITION_TARGET_LOCAL_NED (PX4 onboard link: 10)", ge=0
+    )
+    position_period_s: float = param(
+        0.004,
+        unit="s",
+        doc="period of the simulated mc_pos_control (position/velocity PID)",
+        gt=0,
+    )
+    px4_params: tuple[str, ...] = param(
+        (),
+        doc='PX4 parameters at boot, "NAME=VALUE" each (e.g. "MPC_XY_P=0.8"); any name of '
+        "the vehicle's parameter table (docs/vehicle.md)",
+    )
 
 
 @dataclass(frozen=True)

@@ -3,18 +3,27 @@ simulated vehicle's (PX4's names) and the controller's (the MRAC's Γ, σ and la
 
 Names are at most 16 characters; INT32 values travel bytewise in the float field (PX4's
 ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``), REAL32 values as floats.
+
+PX4's own server (src/modules/mavlink/mavlink_parameters.cpp) ends a PARAM_REQUEST_LIST with
+``_HASH_CHECK`` (INT32, index 0xFFFF on the wire, a CRC32 over the parameter set: QGC's
+cache key) and answers an unknown name with nothing at all; ``ParamServer(px4=True)`` does
+both. The controller's table keeps the default (no hash, a STATUSTEXT for an unknown name).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 INT32 = 6  # MAV_PARAM_TYPE_INT32
 REAL32 = 9  # MAV_PARAM_TYPE_REAL32
+HASH_CHECK = "_HASH_CHECK"
+HASH_INDEX = 0xFFFF  # PX4 sends index -1; PARAM_VALUE.param_index is a uint16
+INT32_MIN, INT32_MAX = -(2**31), 2**31 - 1
 
 
 @dataclass
@@ -31,8 +40,15 @@ class Param:
 def encode_value(p: Param) -> float:
     """The float that carries p's value in PARAM_VALUE."""
     if p.ptype == INT32:
-        return float(struct.unpack("<f", struct.pack("<i", int(p.value)))[0])
+        return int_bits(int(p.value))
     return float(p.value)
+
+
+def int_bits(v: int) -> float:
+    """The float whose four bytes are the INT32 ``v`` (clamped to INT32's range, so no
+    value a table holds can fail to pack)."""
+    v = min(max(int(v), INT32_MIN), INT32_MAX)
+    return float(struct.unpack("<f", struct.pack("<i", v))[0])
 
 
 def decode_value(ptype: int, raw: float) -> float:
@@ -91,6 +107,15 @@ class ParamTable:
     def all(self) -> list[Param]:
         return [self._by_name[n] for n in self._order]
 
+    def hash(self) -> int:
+        """CRC32 over every name, type and value, as a signed INT32 (PX4's
+        ``param_hash_check`` folds the same into one 32-bit word)."""
+        crc = 0
+        for p in self.all():
+            crc = zlib.crc32(p.name.encode(), crc)
+            crc = zlib.crc32(struct.pack("<Bf", p.ptype, encode_value(p)), crc)
+        return crc - (1 << 32) if crc >= 1 << 31 else crc
+
     def set(self, name: str, ptype: int, raw: float) -> str | None:
         """Apply a PARAM_SET; None on success, else why it was refused (value unchanged)."""
         p = self._by_name.get(name)
@@ -134,9 +159,20 @@ class ParamReply:
 class ParamServer:
     """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET against a table; no I/O."""
 
-    def __init__(self, table: ParamTable, mav: Any) -> None:
+    def __init__(self, table: ParamTable, mav: Any, px4: bool = False) -> None:
         self.table = table
         self.mav = mav
+        self.px4 = px4  # _HASH_CHECK, and silence for unknown names (PX4's server)
+
+    def hash_msg(self) -> Any:
+        return self.mav.param_value_encode(
+            HASH_CHECK.encode(), int_bits(self.table.hash()), INT32, len(self.table), HASH_INDEX
+        )
+
+    def _unknown(self, pid: str) -> ParamReply:
+        if self.px4:  # PX4 logs a warning on its console only: the client times out
+            return ParamReply([], "unknown parameter")
+        return ParamReply([], "unknown parameter", f"param {printable(pid)} unknown")
 
     def value_msg(self, name: str) -> Any:
         p = self.table.get(name)
@@ -145,7 +181,10 @@ class ParamServer:
         )
 
     def request_list(self) -> ParamReply:
-        return ParamReply([self.value_msg(p.name) for p in self.table.all()])
+        msgs = [self.value_msg(p.name) for p in self.table.all()]
+        if self.px4:
+            msgs.append(self.hash_msg())
+        return ParamReply(msgs)
 
     def request_read(self, m: Any) -> ParamReply:
         pid = param_id(m)
@@ -154,14 +193,16 @@ class ParamServer:
             if p is None:
                 return ParamReply([], "param index out of range")
             pid = p.name
+        if self.px4 and pid == HASH_CHECK:
+            return ParamReply([self.hash_msg()])
         if pid not in self.table:
-            return ParamReply([], "unknown parameter", f"param {printable(pid)} unknown")
+            return self._unknown(pid)
         return ParamReply([self.value_msg(pid)])
 
     def set(self, m: Any) -> ParamReply:
         pid = param_id(m)
         if pid not in self.table:
-            return ParamReply([], "unknown parameter", f"param {printable(pid)} unknown")
+            return self._unknown(pid)
         why = self.table.set(pid, int(m.param_type), float(m.param_value))
         # The value now held is echoed, changed or not: that is how a GCS learns the outcome.
         reply = ParamReply([self.value_msg(pid)])

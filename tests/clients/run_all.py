@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from quadmrac_offboard.offboard.demo import free_udp_port
+from quadmrac_offboard.common.udp import free_udp_port
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -71,7 +71,9 @@ class Outcome:
 class Sim:
     """``quadmrac sim`` on free loopback ports, its stderr drained into a file."""
 
-    def __init__(self, workdir: Path, module: str = "quadmrac_offboard.cli") -> None:
+    def __init__(
+        self, workdir: Path, module: str = "quadmrac_offboard.cli", config: str | None = None
+    ) -> None:
         self.port, self.client_port = free_udp_port(), free_udp_port()
         self.report_path = workdir / "sim_report.json"
         self.err_path = workdir / "sim.stderr"
@@ -92,6 +94,7 @@ class Sim:
                 "--report",
                 str(self.report_path),
                 "--quiet",
+                *(["--config", config] if config else []),
             ],
             stderr=subprocess.PIPE,
             text=True,
@@ -139,10 +142,17 @@ def result_line(stdout: str) -> str:
     return f"(no result line) {lines[-1] if lines else '(no output)'}"
 
 
-def run_one(name: str, timeout_s: float, out: Path, diagnose: bool, sim_module: str) -> Outcome:
+def run_one(
+    name: str,
+    timeout_s: float,
+    out: Path,
+    diagnose: bool,
+    sim_module: str,
+    sim_config: str | None = None,
+) -> Outcome:
     workdir = out / name
     workdir.mkdir(parents=True, exist_ok=True)
-    sim = Sim(workdir, sim_module)
+    sim = Sim(workdir, sim_module, sim_config)
     try:
         sim.wait_ready()
         cmd = [
@@ -212,6 +222,11 @@ def main() -> int:
         default="quadmrac_offboard.cli",
         help="module run as `python -m MODULE sim ...` (another entry point for experiments)",
     )
+    p.add_argument(
+        "--sim-config",
+        default=None,
+        help="--config for the simulator (default: none, the simulator's own default)",
+    )
     args = p.parse_args()
     names = args.programs or list(PROGRAMS)
     unknown = [n for n in names if n not in PROGRAMS]
@@ -223,7 +238,7 @@ def main() -> int:
     rows: list[Outcome] = []
     for name in names:
         print(f"running {name} ...", flush=True)
-        r = run_one(name, PROGRAMS[name], out, args.diagnose, args.sim_module)
+        r = run_one(name, PROGRAMS[name], out, args.diagnose, args.sim_module, args.sim_config)
         print(f"  exit {r.code}, {r.seconds:.1f} s: {r.line}", flush=True)
         rows.append(r)
     text = table(rows)

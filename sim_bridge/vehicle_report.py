@@ -1,0 +1,135 @@
+"""The vehicle's telemetry messages, built from its state at the present instant: the
+plant's measurement through the sensor faults, the horizontal state, the home position,
+status and battery (the message layouts are :mod:`sim_bridge.telemetry`'s). A message due
+on both links at one instant is built once.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sim_bridge import telemetry as tm
+
+if TYPE_CHECKING:
+    from sim_bridge.autopilot import Autopilot
+
+M = mavlink
+
+
+class Reports:
+    """Telemetry of one vehicle."""
+
+    def __init__(self, ap: Autopilot) -> None:
+        self.ap = ap
+        self._cache_step = -1
+        self._cache: dict[int, Any] = {}
+
+    def make_message(self, mid: int) -> Any:
+        """One telemetry message of id ``mid`` for the present instant (built once per
+        instant: both links send the same bytes)."""
+        if self._cache_step != self.ap.steps:
+            self._cache_step = self.ap.steps
+            self._cache = {}
+        msg = self._cache.get(mid)
+        if msg is None:
+            msg = self._build(mid)
+            self._cache[mid] = msg
+        return msg
+
+    def _build(self, mid: int) -> Any:
+        if mid == tm.HEARTBEAT:
+            return self.ap._heartbeat_msg()
+        if mid == tm.SYS_STATUS:
+            v, a = self.ap.battery_va()
+            return tm.sys_status(
+                self.ap.mav,
+                self.ap.arming_denied() is None,
+                self.ap.injected.unhealthy,
+                int(v * 1000),
+                int(a * 100),
+                self.ap.battery_remaining(),
+            )
+        if mid == tm.EXTENDED_SYS_STATE:
+            return self.ap.mav.extended_sys_state_encode(0, self.ap.landed_state())
+        if mid == tm.BATTERY_STATUS:
+            v, a = self.ap.battery_va()
+            return tm.battery(
+                self.ap.mav,
+                self.ap.v.battery_cells,
+                v,
+                a,
+                self.ap.used_mah,
+                self.ap.battery_remaining(),
+            )
+        if mid == tm.HOME_POSITION:
+            return self._home_position()
+        if mid == tm.MISSION_CURRENT:
+            return self.ap.mav.mission_current_encode(0)
+        meas = self.ap.measurement()
+        h = self.ap.horizontal()
+        home_alt = self.ap.v.home_alt_m
+        if mid == tm.ATTITUDE:
+            return tm.attitude(self.ap.mav, self.ap.t_ms(), meas)
+        if mid == tm.ATTITUDE_QUATERNION:
+            return tm.attitude_quaternion(self.ap.mav, self.ap.t_ms(), meas)
+        if mid == tm.LOCAL_POSITION_NED:
+            return tm.local_position(self.ap.mav, self.ap.t_ms(), meas, h)
+        if mid == tm.GLOBAL_POSITION_INT:
+            return tm.global_position(
+                self.ap.mav, self.ap.t_ms(), meas, h, self.ap.latlon(h), home_alt
+            )
+        if mid == tm.ALTITUDE:
+            return tm.altitude_msg(self.ap.mav, self.ap.t_us(), meas, home_alt)
+        if mid == tm.HIGHRES_IMU:
+            return tm.highres_imu(
+                self.ap.mav,
+                self.ap.t_us(),
+                meas,
+                self.ap.plant.thrust_n(),
+                self.ap.cfg.plant.mass_kg,
+            )
+        if mid == tm.GPS_RAW_INT:
+            x = self.ap.plant.truth()  # a GPS measures where the vehicle is, not the estimate
+            ht = self.ap.plant.horizontal()
+            return tm.gps_raw(
+                self.ap.mav,
+                self.ap.t_us(),
+                self.ap.latlon(ht),
+                home_alt + float(x[6]),
+                ht,
+                float(x[7]),
+                not self.ap.injected.gps_off,
+            )
+        if mid == tm.VFR_HUD:
+            thr = self.ap.plant.thrust_n() / self.ap.v.thrust_max_n
+            return tm.vfr_hud(self.ap.mav, meas, h, home_alt + float(meas[6]), thr)
+        if mid == tm.ODOMETRY:
+            return tm.odometry(self.ap.mav, self.ap.t_us(), meas, h)
+        if mid == tm.POSITION_TARGET_LOCAL_NED:
+            return self._position_target()
+        raise KeyError(mid)
+
+    def _position_target(self) -> Any:
+        nan = float("nan")
+        return self.ap.mav.position_target_local_ned_encode(
+            self.ap.t_ms(), M.MAV_FRAME_LOCAL_NED, 0xFFF, nan, nan, -self.ap.hold_z, nan, nan, nan,
+            nan, nan, nan, self.ap.hold_psi, nan,
+        )  # fmt: skip
+
+    def _home_position(self) -> Any:
+        v = self.ap.v
+        return self.ap.mav.home_position_encode(
+            int(v.home_lat_deg * 1e7),
+            int(v.home_lon_deg * 1e7),
+            int(v.home_alt_m * 1000),
+            0.0,
+            0.0,
+            0.0,
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            self.ap.t_us(),
+        )
