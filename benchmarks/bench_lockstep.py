@@ -1,12 +1,17 @@
 """The simulator's lockstep rate with one minimal offboard client on loopback.
 
-    python benchmarks/bench_lockstep.py [--seconds 50] [--runs 3]
+    python benchmarks/bench_lockstep.py [--seconds 50] [--runs 3] [--position]
 
 `quadmrac sim --clock lockstep` advances one control period (4 ms) per setpoint. The client
 here does as little as a client can: it arms the vehicle, switches it to OFFBOARD, then
 sends one pre-packed SET_ACTUATOR_CONTROL_TARGET (hover thrust) per ATTITUDE it receives,
 polling its socket. So the figure is the simulator's cost per period plus the loopback
 round trip, not a controller's. The full MRAC loop (quadmrac demo) is bench_demo.py.
+
+``--position``: the vehicle's own position controller flies instead (configs/px4.toml,
+1 kHz physics): the client asks for ATTITUDE at 250 Hz and sends one pre-packed
+SET_POSITION_TARGET_LOCAL_NED per ATTITUDE, a point 3 m up and 5 m north, so the
+position and velocity loops, the inner loops and the translation all run every period.
 """
 
 from __future__ import annotations
@@ -30,12 +35,13 @@ def has_attitude(data: bytes) -> int:
     while i + 10 <= len(data) and data[i] == 0xFD:
         mlen = data[i + 1]
         if data[i + 7] == 30 and data[i + 8] == 0 and data[i + 9] == 0:
-            return int.from_bytes(data[i + 10 : i + 14].ljust(4, b"\0"), "little")
+            # MAVLink 2 drops trailing zero bytes: read no further than the payload
+            return int.from_bytes(data[i + 10 : i + 10 + min(4, mlen)].ljust(4, b"\0"), "little")
         i += 12 + mlen + (13 if data[i + 2] & 1 else 0)
     return -1
 
 
-def one_run(seconds: float) -> float:
+def one_run(seconds: float, position: bool = False) -> float:
     port, client = free_udp_port(), free_udp_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", client))
@@ -52,7 +58,7 @@ def one_run(seconds: float) -> float:
             "--remote",
             f"127.0.0.1:{client}",
             "--config",
-            "configs/demo.toml",
+            "configs/px4.toml" if position else "configs/demo.toml",
             "--quiet",
         ],
         stderr=subprocess.DEVNULL,
@@ -60,6 +66,12 @@ def one_run(seconds: float) -> float:
     vehicle = ("127.0.0.1", port)
     c = MavCodec(255, 190)
     sp = c.pack(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, HOVER] + [0] * 4))
+    if position:  # type_mask 0x09F8: position and yaw (MAVSDK's set_position_ned)
+        sp = c.pack(
+            c.mav.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 0x09F8, 5.0, 0.0, -3.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0
+            )
+        )
     try:
         sock.settimeout(30)
         sock.recvfrom(65535)  # boot heartbeat
@@ -79,7 +91,10 @@ def one_run(seconds: float) -> float:
                     return ms
             raise SystemExit("the simulator stopped answering")
 
-        for _ in range(300):  # 1.2 s of setpoints: OFFBOARD may be entered
+        sock.sendto(
+            c.pack(c.mav.command_long_encode(1, 1, 511, 0, 30, 4000, 0, 0, 0, 0, 0)), vehicle
+        )
+        for _ in range(300):  # 1.2 s of setpoints (PX4 needs one; the old rule needed 1 s)
             exchange(sp)
         for cmd in (
             c.mav.command_long_encode(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0),
@@ -105,10 +120,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=50.0, help="simulated flight per run")
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--position", action="store_true", help="position setpoints (px4.toml)")
     args = ap.parse_args()
-    rates = [one_run(args.seconds) for _ in range(args.runs)]
+    rates = [one_run(args.seconds, args.position) for _ in range(args.runs)]
+    what = "position controller" if args.position else "minimal client"
     print(
-        f"lockstep, 250 Hz, minimal client: median {statistics.median(rates):.1f}x real time "
+        f"lockstep, 250 Hz, {what}: median {statistics.median(rates):.1f}x real time "
         f"(runs: {', '.join(f'{r:.1f}' for r in rates)})"
     )
 

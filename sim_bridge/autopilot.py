@@ -32,6 +32,7 @@ from quadmrac_offboard.common.params import ParamReply, ParamServer
 from quadmrac_offboard.common.px4 import AUTO, OFFBOARD, POSCTL, SUB_LAND, SUB_RTL, Mode
 from sim_bridge import failure_injection as fi
 from sim_bridge import modes
+from sim_bridge import navigator as nv
 from sim_bridge import offboard_setpoints as osp
 from sim_bridge import telemetry as tm
 from sim_bridge.geo import MapProjection
@@ -39,16 +40,18 @@ from sim_bridge.inner_loops import (
     N_SP,
     SP_ACTUATOR,
     SP_ATTITUDE,
-    SP_HOLD,
-    SP_LAND,
     SP_NAMES,
     SP_OFF,
+    SP_TRAJECTORY,
 )
+from sim_bridge.missions import MissionManager
 from sim_bridge.offboard_setpoints import Setpoint
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, PlantBackend
+from sim_bridge.position_control import TS_POS, TS_VEL
 from sim_bridge.streams import GCS_RATES, StreamSchedule, onboard_rates
 from sim_bridge.vehicle_commands import Commands
 from sim_bridge.vehicle_faults import VehicleFaults
+from sim_bridge.vehicle_navigation import Navigation
 from sim_bridge.vehicle_params import make_table
 from sim_bridge.vehicle_report import Reports
 
@@ -119,8 +122,6 @@ class Autopilot:
         self.in_failsafe = False
         self.flights = 0
         self.offboard_sp = Setpoint()
-        self.hold_z = 0.0
-        self.hold_psi = 0.0
         self.landed = True
         self.took_off = False
         self.landed_for_s = 0.0
@@ -131,8 +132,18 @@ class Autopilot:
         self.home = MapProjection(self.v.home_lat_deg, self.v.home_lon_deg)
         self.commands = Commands(self)
         self.reports = Reports(self)
+        self.navigation = Navigation(self)
         self.params = make_table(cfg, self.dt, self._param_changed)
         self.param_server = ParamServer(self.params, self.mav, px4=True)
+        self.missions = MissionManager(self.mav)
+        self.nav = nv.Navigator(self.params.value, self.home, self.v.home_alt_m)
+        self.nav_sp: np.ndarray | None = None
+        self.nav_every = max(1, round(nv.TICK_S / self.dt))
+        self.takeoff_request: tuple[float, np.ndarray | None] | None = None
+        self.mission_complete = False
+        self._pc_dirty = True
+        self._last_kind = SP_OFF
+        self._params_untransmitted: list[Any] = []
         self._emit_due()
 
     # ------------------------------------------------------------------ clock and state
@@ -165,7 +176,12 @@ class Autopilot:
         """A setpoint newer than COM_OF_LOSS_T (offboardCheck.cpp: no minimum duration or
         rate; one fresh setpoint is enough)."""
         sp = self.offboard_sp
-        return sp.kind != SP_OFF and self.now - sp.t_s <= self.params.value("COM_OF_LOSS_T")
+        if sp.kind == SP_OFF or self.now - sp.t_s > self.params.value("COM_OF_LOSS_T"):
+            return False
+        if sp.kind == SP_TRAJECTORY and (self.injected.gps_off or self.injected.estimator_off):
+            # a position or velocity setpoint needs that estimate valid (offboardCheck.cpp)
+            return not any(np.isfinite(sp.values[TS_POS : TS_VEL + 3]))
+        return True
 
     def readiness(self) -> modes.Readiness:
         inj = self.injected
@@ -175,7 +191,7 @@ class Autopilot:
             altitude=not inj.estimator_off,
             home=True,
             offboard_signal=self.offboard_signal(),
-            mission_valid=False,
+            mission_valid=self.missions.valid(),
         )
 
     def arming_denied(self) -> str | None:
@@ -221,6 +237,7 @@ class Autopilot:
 
     # ------------------------------------------------------------------ parameters
     def _param_changed(self, name: str, value: float) -> None:
+        self._pc_dirty = True
         physical = {
             "SIM_MASS": "mass_kg",
             "SIM_JX": "jx_kgm2",
@@ -242,10 +259,19 @@ class Autopilot:
         if not self.armed or self.terminated:
             return SP_OFF, np.zeros(N_SP)
         if self.mode == modes.OFFBOARD_MODE and self.offboard_sp.kind != SP_OFF:
-            return self.offboard_sp.kind, self.offboard_sp.values
-        if self.mode == modes.LAND or self.mode == modes.RTL:
-            return SP_LAND, np.array([0.0, self.hold_psi, 0.0, 0.0])
-        return SP_HOLD, np.array([self.hold_z, self.hold_psi, 0.0, 0.0])
+            sp = self.offboard_sp
+            if sp.kind == SP_TRAJECTORY and not osp.trajectory_valid(sp.values):
+                # mc_pos_control's failsafe for an incomplete setpoint: stop and wait
+                return SP_TRAJECTORY, self._stop_setpoint()
+            return sp.kind, sp.values
+        if self.nav_sp is not None:
+            return SP_TRAJECTORY, self.nav_sp
+        return SP_OFF, np.zeros(N_SP)
+
+    def _stop_setpoint(self) -> np.ndarray:
+        sp = np.full(N_SP, math.nan)
+        sp[TS_VEL : TS_VEL + 3] = 0.0
+        return sp
 
     def advance(self, n_steps: int) -> bool:
         """Run ``n_steps`` physics steps, emitting telemetry at its instants. False if the
@@ -258,8 +284,14 @@ class Autopilot:
                 d = s.next_instant(self.steps)
                 if d is not None and d < nxt:
                     nxt = d
+            ticking = self.navigation.navigating() or self.missions.upload is not None
+            if ticking:
+                nxt = min(nxt, (self.steps // self.nav_every + 1) * self.nav_every)
             m = max(1, nxt - self.steps)
             kind, sp = self.control_kind()
+            if kind == SP_TRAJECTORY:
+                self.navigation.position_control_ready()
+            self._last_kind = kind
             if not self.plant.step(kind, sp, m):
                 ok = False
                 self._crash()
@@ -268,6 +300,8 @@ class Autopilot:
                 self._plant_events()
             self._battery(m * self.dt)
             self._supervise(m * self.dt)
+            if ticking and self.steps % self.nav_every == 0:
+                self.navigation.tick()
             self._emit_due()
         return ok
 
@@ -298,6 +332,10 @@ class Autopilot:
     def _emit_due(self) -> None:
         """Queue every stream due at this instant on each link: the heartbeat first, then
         EMIT_ORDER. A message due on both links is built once."""
+        if self._params_untransmitted:
+            for msg in self._params_untransmitted:
+                self._broadcast(msg)
+            self._params_untransmitted = []
         f = self.faults
         drop = f is not None and f.dropped(self.steps, self.flight_t())
         inj = self.injected
@@ -361,9 +399,13 @@ class Autopilot:
         return self.reports.make_message(mid)
 
     def landed_state(self) -> int:
-        if self.landed:
+        if self.landed and not (self.armed and self.mode == modes.TAKEOFF):
             return LANDED_ON_GROUND
-        if self.armed and self.mode in (modes.LAND, modes.RTL):
+        if self.armed and self.mode == modes.TAKEOFF:
+            return M.MAV_LANDED_STATE_TAKEOFF
+        if self.armed and (
+            self.mode == modes.LAND or (self.mode == modes.RTL and self.nav.phase == "land")
+        ):
             return LANDED_LANDING
         return LANDED_IN_AIR
 
@@ -405,6 +447,15 @@ class Autopilot:
         # PX4's failsafes act while armed only; disarmed, OFFBOARD simply waits.
         if self.armed and self.mode == modes.OFFBOARD_MODE and not self.offboard_signal():
             self._offboard_lost()
+        elif (
+            self.armed
+            and self.mode in (modes.HOLD, modes.MISSION, modes.RTL, modes.TAKEOFF)
+            and not self.readiness().local_position
+        ):
+            # position estimate lost (GPS failed): land without it, i.e. descend
+            self.in_failsafe = True
+            self._event("failsafe", "Failsafe: no position estimate, landing", SEV_CRITICAL)
+            self._enter(modes.LAND)
 
     def _offboard_lost(self) -> None:
         act = int(self.params.value("COM_OBL_RC_ACT"))
@@ -438,6 +489,7 @@ class Autopilot:
             return
         self.armed = False
         self.in_failsafe = False
+        self.nav_sp = None
         self._event("disarmed", why, SEV_INFO)
         if self.mode != modes.TERMINATED and self.mode != self.mode_after_disarm:
             # PX4 (UserModeIntention::onDisarm): back to the last mode that does not
@@ -453,15 +505,17 @@ class Autopilot:
         self.landed = True
         self.landed_for_s = 0.0
         self.armed_at_s = self.now
-        self.hold_z = 0.0
-        self.hold_psi = 0.0
         # A new flight: the plant restarts from the configured initial state on a fresh
         # random stream, as a batch run with this seed does (flight n: stream n - 1).
         self.plant.reset(self.flights - 1)
+        self._pc_dirty = True
+        self._last_kind = SP_OFF
         self._apply_motor_failures()
         if self.faults is not None:
             self.faults.on_arm(self.flights - 1)
         self._event("armed", "Armed by external command")
+        self.mission_complete = False
+        self.navigation.start_task()
         self._heartbeat()
         # The flight's first sample, at its t = 0, so a controller's first step sees it.
         for mid in tm.EMIT_ORDER[:6]:
@@ -479,13 +533,11 @@ class Autopilot:
     def _enter(self, mode: Mode, user: bool = False) -> None:
         """Switch to ``mode`` now (announced by a HEARTBEAT)."""
         if mode != self.mode:
-            x = self.plant.truth()
-            self.hold_z = max(0.0, float(x[6])) if not self.landed else 0.0
-            self.hold_psi = float(x[4])
             self.mode = mode
             if user:
                 self.in_failsafe = False
                 self._event("mode", f"Mode {modes.mode_name(mode)}")
+            self.navigation.start_task()
             self._heartbeat()
         if user and mode not in modes.PREVENTS_ARMING and mode != modes.TAKEOFF:
             self.mode_after_disarm = mode
@@ -507,6 +559,8 @@ class Autopilot:
         """Act on one decoded frame from a client, received on ``link``."""
         name = f.msg.get_type()
         h = getattr(self, "_on_" + name.lower(), None)
+        if h is None:  # the mission protocol's messages
+            h = getattr(self.navigation, "on_" + name.lower(), None)
         if h is None:
             self.rejects[f"unhandled {name}"] += 1
             return
@@ -546,8 +600,26 @@ class Autopilot:
         if self._for_us(f, m.target_system, m.target_component):
             self._accept_setpoint(f, lambda: osp.attitude_target(f, self.v, self._last_thrust_n()))
 
+    def _on_set_position_target_local_ned(self, f: Frame) -> None:
+        m = f.msg
+        if self._for_us(f, m.target_system, m.target_component):
+            yaw = float(self.plant.truth()[4])
+            self._accept_setpoint(f, lambda: osp.position_target(m, yaw))
+
+    def _on_set_position_target_global_int(self, f: Frame) -> None:
+        m = f.msg
+        if self._for_us(f, m.target_system, m.target_component):
+            yaw = float(self.plant.truth()[4])
+            self._accept_setpoint(f, lambda: osp.position_target(m, yaw, self._global_to_local))
+
+    def _global_to_local(self, lat: float, lon: float, alt: float, frame: int) -> Any:
+        """NED about home, or None without a global reference (no GPS)."""
+        if self.injected.gps_off:
+            return None
+        return self.nav.local_of(lat, lon, alt, frame)
+
     def _setpoint(self, kind: int, values: np.ndarray) -> None:
-        self.offboard_sp = Setpoint(kind, values, self.now, kind == SP_ATTITUDE)
+        self.offboard_sp = Setpoint(kind, values, self.now, kind in (SP_ATTITUDE, SP_TRAJECTORY))
 
     @property
     def setpoint_kind(self) -> str:
@@ -585,8 +657,13 @@ class Autopilot:
 
     def _on_param_set(self, f: Frame) -> None:
         if self._for_us(f, f.msg.target_system, f.msg.target_component):
-            # PX4 sends the new value on every link (a GCS sees what a companion set).
-            self._param_reply(self.param_server.set(f.msg), broadcast=True)
+            r = self.param_server.set(f.msg)
+            self._param_reply(r)
+            if r.reject is None and r.messages:
+                # PX4 answers the set on its link, then sends the changed parameter again
+                # on every link (mavlink_parameters.cpp send_untransmitted): how a GCS
+                # learns what a companion set, and what MAVSDK's param subscriptions see.
+                self._params_untransmitted.append(r.messages[0])
 
     def _on_timesync(self, f: Frame) -> None:
         m = f.msg
@@ -599,11 +676,6 @@ class Autopilot:
         m = f.msg
         if m.target_system == 0 and m.target_component == 0:
             self._reply(self.mav.ping_encode(m.time_usec, m.seq, f.sysid, f.compid))
-
-    def _on_mission_request_list(self, f: Frame) -> None:
-        m = f.msg
-        if self._for_us(f, m.target_system, m.target_component):
-            self._reply(self.mav.mission_count_encode(f.sysid, f.compid, 0, m.mission_type))
 
     def _on_file_transfer_protocol(self, f: Frame) -> None:
         # No MAVFTP here: NAK(FileNotFound) makes MAVProxy fall back to PARAM_REQUEST_LIST.

@@ -13,14 +13,17 @@ import numpy as np
 from numba import njit
 
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
-from sim_bridge.dynamics import X_PHI, X_PHI_D, X_Z, X_Z_D
-from sim_bridge.stepping import advance
+from sim_bridge.dynamics import X_PHI, X_PHI_D, X_PSI, X_Z, X_Z_D
+from sim_bridge.position_control import N_TS, position_control
+from sim_bridge.translation import HX_POS, HX_VEL, advance_xy
 
-SP_OFF, SP_ACTUATOR, SP_ATTITUDE, SP_RATES, SP_HOLD, SP_LAND = range(6)
-SP_NAMES = ("off", "actuator", "attitude", "rates", "hold", "land")
+SP_OFF, SP_ACTUATOR, SP_ATTITUDE, SP_RATES, SP_HOLD, SP_LAND, SP_TRAJECTORY = range(7)
+SP_NAMES = ("off", "actuator", "attitude", "rates", "hold", "land", "trajectory")
 # Set-point vector: SP_ACTUATOR: [F, τx, τy, τz]; SP_ATTITUDE: [φ, θ, ψ, F];
-# SP_RATES: [p, q, r, F] (body rates); SP_HOLD/SP_LAND: [z_sp, ψ_sp, 0, 0].
-N_SP = 4
+# SP_RATES: [p, q, r, F] (body rates); SP_HOLD/SP_LAND: [z_sp, ψ_sp, 0, 0] (the plant
+# tests' simple altitude hold); SP_TRAJECTORY: PX4's trajectory setpoint
+# (sim_bridge.position_control TS_*), flown by the compiled position controller.
+N_SP = N_TS
 
 # Inner-loop parameter vector.
 IL_ATT_P = 0  # 3
@@ -124,34 +127,45 @@ def fly(
     rng: np.ndarray,
     nm: np.ndarray,
     dr: np.ndarray,
+    hx: np.ndarray,
+    hp: np.ndarray,
+    grng: np.ndarray,
+    ws: np.ndarray,
+    pc: np.ndarray,
+    ps: np.ndarray,
+    pos_every: int,
+    att: np.ndarray,
 ) -> int:
     """n physics steps under a set-point kind; u (in/out) is what the motors last got.
     Direct kinds (off, actuator) set u once; the others re-run the inner loops every
-    ``inner_every`` physics steps. Returns the new step index, or -1 if the state became
-    non-finite."""
+    ``inner_every`` physics steps, and SP_TRAJECTORY the position controller every
+    ``pos_every`` (its attitude output ``att`` then feeds the inner loops). The horizontal
+    state ``hx`` moves beside the paper's equations (sim_bridge.translation). Returns the
+    new step index, or -1 if the state became non-finite."""
     direct = kind in (SP_ACTUATOR, SP_OFF)
+    traj = kind == SP_TRAJECTORY
     if direct:
         inner_u(kind, sp, x, il, ist, dt * inner_every, u)
+    pos = np.zeros(3)
+    vel = np.zeros(3)
     done = 0
     while done < n:
         if direct:
             m = n - done
         else:
             m = min(inner_every - (k % inner_every), n - done)
+            if traj:
+                m = min(m, pos_every - (k % pos_every))
+                if k % pos_every == 0:
+                    pos[0], pos[1], pos[2] = hx[HX_POS], hx[HX_POS + 1], -x[X_Z]
+                    vel[0], vel[1], vel[2] = hx[HX_VEL], hx[HX_VEL + 1], -x[X_Z_D]
+                    position_control(sp, pos, vel, x[X_PSI], pc, ps, dt * pos_every, att)
             if k % inner_every == 0:
-                inner_u(kind, sp, x, il, ist, dt * inner_every, u)
-        k = advance(
-            pl,
-            x,
-            u,
-            m,
-            k,
-            dt,
-            work,
-            rng,
-            nm,
-            dr,
-        )
+                if traj:
+                    inner_u(SP_ATTITUDE, att, x, il, ist, dt * inner_every, u)
+                else:
+                    inner_u(kind, sp, x, il, ist, dt * inner_every, u)
+        k = advance_xy(pl, x, u, m, k, dt, work, rng, nm, dr, hx, hp, grng, ws)
         if k < 0:
             return k
         done += m

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig
+from sim_bridge.geo import MapProjection
 from sim_bridge.inner_loops import (
     IL_F_MAX,
     IL_MASS,
@@ -29,10 +30,13 @@ from sim_bridge.inner_loops import (
     N_IS,
     N_SP,
     SP_ACTUATOR,
+    SP_ATTITUDE,
     SP_OFF,
+    SP_TRAJECTORY,
     inner_u,
 )
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, inner_loop_vector, noise_stds, steps_of
+from sim_bridge.position_control import N_PC, N_PS, position_control
 
 FT = 0.3048
 LBF = 4.4482216
@@ -138,6 +142,15 @@ class JsbsimPlant:
         self.noise = np.zeros(8)
         self.k = 0
         self._fresh = True
+        self._h = np.zeros(4)
+        self.pc = np.zeros(N_PC)
+        self.ps = np.zeros(N_PS)
+        self.att = np.zeros(4)
+        self.pos_every = steps_of(cfg.vehicle.position_period_s, self.dt)
+        # Steady wind from the [plant] section (JSBSim's own atmosphere; no gusts here).
+        wn, we = cfg.plant.wind_ned_mps
+        self.fdm["atmosphere/wind-north-fps"] = wn / FT
+        self.fdm["atmosphere/wind-east-fps"] = we / FT
         self.reset(PREFLIGHT_STREAM)
 
     # ------------------------------------------------------------------ set-up
@@ -187,6 +200,10 @@ class JsbsimPlant:
         self.rng = np.random.default_rng([self.cfg.run.seed, stream])
         self.noise[:] = self.rng.standard_normal(8) * self.sens_std
         self._fresh = True
+        self.origin = MapProjection(
+            float(self.fdm["position/lat-geod-deg"]), float(self.fdm["position/long-gc-deg"])
+        )
+        self.ps[:] = 0.0
         self._read()
 
     def _read(self) -> None:
@@ -207,6 +224,12 @@ class JsbsimPlant:
         x[5] = float(f["velocities/psidot-rad_sec"])
         x[6] = float(f["position/h-agl-ft"]) * FT - self.h0
         x[7] = -float(f["velocities/v-down-fps"]) * FT
+        h = self._h
+        h[0], h[1] = self.origin.project(
+            float(f["position/lat-geod-deg"]), float(f["position/long-gc-deg"])
+        )
+        h[2] = float(f["velocities/v-north-fps"]) * FT
+        h[3] = float(f["velocities/v-east-fps"]) * FT
 
     def _apply(self) -> None:
         t = self.unmix @ self.u
@@ -216,15 +239,26 @@ class JsbsimPlant:
         self._throttles(np.interp(t * self.eta, self.thrust_curve, self.throttle_grid))
 
     def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
-        self._sp[:] = sp[:N_SP]
+        self._sp[:] = 0.0
+        m = min(len(sp), N_SP)
+        self._sp[:m] = sp[:m]
         direct = kind in (SP_ACTUATOR, SP_OFF)
         h = self.dt * self.inner_every
         if direct:
             inner_u(kind, self._sp, self._x, self.il, self.ist, h, self.u)
             self._apply()
         for _ in range(n):
+            if kind == SP_TRAJECTORY and self.k % self.pos_every == 0:
+                x, hz = self._x, self._h
+                pos = np.array([hz[0], hz[1], -x[6]])
+                vel = np.array([hz[2], hz[3], -x[7]])
+                hp = self.dt * self.pos_every
+                position_control(self._sp, pos, vel, x[4], self.pc, self.ps, hp, self.att)
             if not direct and self.k % self.inner_every == 0:
-                inner_u(kind, self._sp, self._x, self.il, self.ist, h, self.u)
+                if kind == SP_TRAJECTORY:
+                    inner_u(SP_ATTITUDE, self.att, self._x, self.il, self.ist, h, self.u)
+                else:
+                    inner_u(kind, self._sp, self._x, self.il, self.ist, h, self.u)
                 self._apply()
             self.fdm.run()
             self.k += 1
@@ -239,7 +273,13 @@ class JsbsimPlant:
         return self._x + self.noise
 
     def horizontal(self) -> np.ndarray:
-        return np.zeros(4)
+        return self._h.copy()
+
+    def set_position_control(self, pc: np.ndarray) -> None:
+        self.pc[:] = pc
+
+    def reset_position_control(self) -> None:
+        self.ps[:] = 0.0
 
     def thrust_n(self) -> float:
         return sum(float(self.fdm[f"propulsion/engine[{i}]/thrust-lbs"]) for i in range(4)) * LBF

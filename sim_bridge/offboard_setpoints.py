@@ -9,6 +9,7 @@ whatever the mode; the setpoint drives the vehicle only in OFFBOARD
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,7 +18,15 @@ import numpy as np
 from quadmrac_offboard.common.codec import Frame, thrust_body
 from quadmrac_offboard.common.config import VehicleConfig
 from quadmrac_offboard.common.kinematics import quaternion_to_euler
-from sim_bridge.inner_loops import N_SP, SP_ACTUATOR, SP_ATTITUDE, SP_OFF, SP_RATES
+from sim_bridge.inner_loops import (
+    N_SP,
+    SP_ACTUATOR,
+    SP_ATTITUDE,
+    SP_OFF,
+    SP_RATES,
+    SP_TRAJECTORY,
+)
+from sim_bridge.position_control import TS_ACC, TS_POS, TS_TILT, TS_VEL, TS_YAW, TS_YAWRATE
 
 
 @dataclass
@@ -88,3 +97,83 @@ def attitude_target(f: Frame, v: VehicleConfig, last_thrust_n: float) -> tuple[i
     if mask & 4:
         rates[2] = 0.0
     return SP_RATES, np.array([rates[0], rates[1], rates[2], f_n])
+
+
+# SET_POSITION_TARGET_* type_mask bits (POSITION_TARGET_TYPEMASK).
+IGNORE_POS, IGNORE_VEL, IGNORE_ACC = (1, 2, 4), (8, 16, 32), (64, 128, 256)
+FORCE_SET, IGNORE_YAW, IGNORE_YAW_RATE = 512, 1024, 2048
+FRAME_LOCAL_NED, FRAME_BODY_NED = 1, 8
+FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT, FRAME_GLOBAL_TERRAIN_ALT_INT = 5, 6, 11
+
+
+def _masked(mask: int, bits: tuple[int, int, int], vals: tuple[float, ...]) -> list[float]:
+    return [math.nan if mask & b else float(v) for b, v in zip(bits, vals, strict=True)]
+
+
+def position_target(
+    m: Any,
+    yaw: float,
+    to_local: Callable[[float, float, float, int], np.ndarray | None] | None = None,
+) -> tuple[int, np.ndarray]:
+    """SET_POSITION_TARGET_LOCAL_NED (``to_local`` None) or _GLOBAL_INT (``to_local``
+    maps (lat_deg, lon_deg, alt, frame) to local NED, or returns None without a
+    reference) into PX4's trajectory setpoint (sim_bridge.position_control TS_*), as
+    mavlink_receiver.cpp fills it: each ignored field NaN; BODY_NED velocity and
+    acceleration turned to NED by the heading (position not allowed there)."""
+    mask = int(m.type_mask)
+    frame = int(m.coordinate_frame)
+    if mask & FORCE_SET and not all(mask & b for b in IGNORE_ACC):
+        raise Rejected("force not supported")
+    if all(mask & b for b in (*IGNORE_POS, *IGNORE_VEL, *IGNORE_ACC)):
+        raise Rejected("SET_POSITION_TARGET invalid: nothing to control")
+    global_msg = to_local is not None
+    if to_local is not None:
+        if frame not in (FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT):
+            raise Rejected(f"coordinate frame {frame} unsupported")
+        pos = [math.nan] * 3
+        if not any(mask & b for b in IGNORE_POS):
+            local = to_local(m.lat_int * 1e-7, m.lon_int * 1e-7, float(m.alt), frame)
+            if local is None:
+                raise Rejected("no global position reference")
+            pos = [float(v) for v in local]
+    else:
+        if frame not in (FRAME_LOCAL_NED, FRAME_BODY_NED):
+            raise Rejected(f"coordinate frame {frame} unsupported")
+        pos = _masked(mask, IGNORE_POS, (m.x, m.y, m.z))
+    vel = _masked(mask, IGNORE_VEL, (m.vx, m.vy, m.vz))
+    acc = _masked(mask, IGNORE_ACC, (m.afx, m.afy, m.afz))
+    if not global_msg and frame == FRAME_BODY_NED:
+        pos = [math.nan] * 3
+        c, s = math.cos(yaw), math.sin(yaw)
+        for v in (vel, acc):
+            if any(math.isnan(x) for x in v):
+                v[:] = [math.nan] * 3  # PX4: the whole vector, if any component is ignored
+            else:
+                v[0], v[1] = c * v[0] - s * v[1], s * v[0] + c * v[1]
+    vals = [*pos, *vel, *acc]
+    if any(math.isinf(x) for x in vals) or not any(math.isfinite(x) for x in vals):
+        raise Rejected("non-finite setpoint")
+    if any(abs(x) > 1e5 for x in vals if math.isfinite(x)):
+        raise Rejected("setpoint out of range")
+    sp = np.full(N_SP, math.nan)
+    sp[TS_POS : TS_POS + 3] = pos
+    sp[TS_VEL : TS_VEL + 3] = vel
+    sp[TS_ACC : TS_ACC + 3] = acc
+    yaw_sp = math.nan if mask & IGNORE_YAW else float(m.yaw)
+    rate = math.nan if mask & IGNORE_YAW_RATE else float(m.yaw_rate)
+    for y in (yaw_sp, rate):
+        if math.isinf(y) or (math.isfinite(y) and abs(y) > 100.0):
+            raise Rejected("yaw setpoint out of range")
+    sp[TS_YAW] = yaw_sp
+    sp[TS_YAWRATE] = rate
+    sp[TS_TILT] = math.nan
+    return SP_TRAJECTORY, sp
+
+
+def trajectory_valid(sp: np.ndarray) -> bool:
+    """PositionControl::_inputValid: every axis has a position, velocity or acceleration
+    setpoint, and x, y come in pairs at each level."""
+    for i in range(3):
+        if not any(math.isfinite(sp[b + i]) for b in (TS_POS, TS_VEL, TS_ACC)):
+            return False
+    return all(math.isfinite(sp[b]) == math.isfinite(sp[b + 1]) for b in (TS_POS, TS_VEL, TS_ACC))

@@ -49,7 +49,11 @@ from sim_bridge.inner_loops import (
     N_SP,
     fly,
 )
+from sim_bridge.position_control import N_PC, N_PS
 from sim_bridge.stepping import draws_at
+from sim_bridge.translation import HP_DRAG, HP_GUST_A, HP_GUST_STD, HP_WIND, N_HP, N_HX
+
+GUST_STREAM = 0x6057  # the gusts' own random stream (flight n: GUST_STREAM + n)
 
 PREFLIGHT_STREAM = 0x7FFF  # noise stream while disarmed; flight n uses stream n - 1
 
@@ -74,6 +78,12 @@ class PlantBackend(Protocol):
 
     def horizontal(self) -> np.ndarray:
         """[north, east, v_north, v_east] (m, m/s), NED from the take-off point."""
+
+    def set_position_control(self, pc: np.ndarray) -> None:
+        """The position controller's parameters (sim_bridge.position_control PC_*)."""
+
+    def reset_position_control(self) -> None:
+        """Clear the position controller's integrators (a new flight, a new controller)."""
 
     def thrust_n(self) -> float:
         """Total rotor thrust now (N)."""
@@ -165,6 +175,16 @@ def steps_of(period: float, dt: float) -> int:
     return max(1, round(period / dt))
 
 
+def horizontal_vector(p: PlantConfig, dt: float) -> np.ndarray:
+    """The translation's parameters (sim_bridge.translation HP_*) of a [plant] section."""
+    hp = np.zeros(N_HP)
+    hp[HP_DRAG] = p.drag_xy_ns_m / p.mass_kg
+    hp[HP_WIND : HP_WIND + 2] = p.wind_ned_mps
+    hp[HP_GUST_STD] = p.gust_std_mps
+    hp[HP_GUST_A] = float(np.exp(-dt / p.gust_tau_s))
+    return hp
+
+
 class PaperPlant:
     """Equations (9)-(12) with mixing (8), ζ and sensor noise: the batch kernel's stepping."""
 
@@ -187,6 +207,13 @@ class PaperPlant:
         self._meas = np.zeros(8)
         self.k = 0
         self._sp = np.zeros(N_SP)
+        self.hx = np.zeros(N_HX)
+        self.hp = horizontal_vector(p, self.dt)
+        self.ws = np.zeros(4)
+        self.pc = np.zeros(N_PC)
+        self.ps = np.zeros(N_PS)
+        self.att = np.zeros(4)
+        self.pos_every = steps_of(cfg.vehicle.position_period_s, self.dt)
         self.reset(PREFLIGHT_STREAM)
 
     def reset(self, stream: int) -> None:
@@ -195,9 +222,23 @@ class PaperPlant:
         self.ist[:] = 0.0
         self.rng = rng_mod.new_state(self.cfg.run.seed, stream)
         draws_at(0, self.rng, self.nm, self.dr)
+        self.hx[:] = 0.0
+        self.grng = rng_mod.new_state(self.cfg.run.seed, GUST_STREAM + stream)
+        self.ps[:] = 0.0
+
+    def set_position_control(self, pc: np.ndarray) -> None:
+        self.pc[:] = pc
+
+    def reset_position_control(self) -> None:
+        self.ps[:] = 0.0
+
+    def horizontal(self) -> np.ndarray:
+        return self.hx[:4].copy()
 
     def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
-        self._sp[:] = sp[:N_SP]
+        self._sp[:] = 0.0
+        m = min(len(sp), N_SP)
+        self._sp[:m] = sp[:m]
         k = fly(
             kind,
             self._sp,
@@ -214,6 +255,14 @@ class PaperPlant:
             self.rng,
             self.nm,
             self.dr,
+            self.hx,
+            self.hp,
+            self.grng,
+            self.ws,
+            self.pc,
+            self.ps,
+            self.pos_every,
+            self.att,
         )
         if k < 0:
             return False
@@ -226,9 +275,6 @@ class PaperPlant:
     def measurement(self) -> np.ndarray:
         measure(self.x, self.dr, self._meas)
         return self._meas.copy()
-
-    def horizontal(self) -> np.ndarray:
-        return np.zeros(4)
 
     def thrust_n(self) -> float:
         if self.pl[PL_MODEL] == MODEL_DECENTRALIZED:

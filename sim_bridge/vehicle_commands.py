@@ -41,6 +41,12 @@ class Commands:
 
     def __init__(self, ap: Autopilot) -> None:
         self.ap = ap
+        self._frame: int | None = None  # COMMAND_INT's frame, None for COMMAND_LONG
+
+    @property
+    def _frame_int(self) -> bool:
+        """param5/6 of the command being handled are degE7 (COMMAND_INT)."""
+        return self._frame is not None
 
     def _ack(self, f: Frame, command: int, result: int) -> None:
         self.ap._ack(f, command, result)
@@ -73,6 +79,7 @@ class Commands:
     ) -> None:
         if not self.ap._for_us(f, ts, tc):
             return
+        self._frame = frame
         handler = self._command_table().get(cmd)
         if handler is None:
             self.ap.rejects["unsupported command"] += 1
@@ -97,6 +104,14 @@ class Commands:
                 f, M.MAV_CMD_GET_HOME_POSITION, M.MAVLINK_MSG_ID_HOME_POSITION
             ),
             M.MAV_CMD_NAV_LAND: lambda f, p: self._cmd_mode(f, M.MAV_CMD_NAV_LAND, modes.LAND),
+            M.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            M.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda f, p: self._cmd_mode(
+                f, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, modes.RTL
+            ),
+            M.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
+            M.MAV_CMD_MISSION_START: self._cmd_mission_start,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
+            M.MAV_CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
             M.MAV_CMD_DO_FLIGHTTERMINATION: self._cmd_terminate,
             M.MAV_CMD_INJECT_FAILURE: self._cmd_inject_failure,
         }
@@ -166,6 +181,92 @@ class Commands:
         if res != ACCEPTED:
             name = modes.mode_name(mode)
             self.ap._statustext(SEV_CRITICAL, f"Switching to {name} is currently not available")
+
+    def _cmd_takeoff(self, f: Frame, p: list[float]) -> None:
+        """NAV_TAKEOFF (Commander: only the mode change; navigator takeoff.cpp: param7 the
+        altitude AMSL, at least MIS_TAKEOFF_ALT above home; param5/6 lat/lon if finite)."""
+        ap = self.ap
+        mis = ap.params.value("MIS_TAKEOFF_ALT")
+        alt_rel = mis
+        if math.isfinite(p[6]):
+            alt_rel = p[6] - ap.v.home_alt_m
+            if alt_rel < mis:
+                ap._statustext(SEV_WARNING, "Using minimum takeoff altitude")
+                alt_rel = mis
+        xy = None
+        if self._frame_int and math.isfinite(p[4]) and math.isfinite(p[5]):
+            xy = ap.nav.local_of(p[4] * 1e-7, p[5] * 1e-7, 0.0, 6)[:2]
+        elif math.isfinite(p[4]) and math.isfinite(p[5]) and (p[4] != 0 or p[5] != 0):
+            xy = ap.nav.local_of(p[4], p[5], 0.0, 6)[:2]
+        ap.takeoff_request = (-alt_rel, xy)
+        if ap.mode == modes.TAKEOFF:
+            ap.navigation.start_task()  # a new takeoff target while taking off
+        self._cmd_mode(f, M.MAV_CMD_NAV_TAKEOFF, modes.TAKEOFF)
+
+    def _cmd_reposition(self, f: Frame, p: list[float]) -> None:
+        """DO_REPOSITION (Commander: param2 must be exactly CHANGE_MODE, else UNSUPPORTED;
+        then HOLD; navigator loiter.cpp flies to param5/6 at param7, speed param1)."""
+        ap = self.ap
+        cmd = M.MAV_CMD_DO_REPOSITION
+        if not math.isfinite(p[1]) or int(p[1]) != 1:
+            self._ack(f, cmd, UNSUPPORTED)
+            return
+        res, _ = ap.request_mode(modes.HOLD)
+        self._ack(f, cmd, res)
+        if res != ACCEPTED:
+            ap._statustext(SEV_CRITICAL, "Switching to Hold is currently not available")
+            return
+        s = ap.navigation.nav_state()
+        target = s.pos.copy()
+        frame = self._frame if self._frame is not None else M.MAV_FRAME_GLOBAL
+        lat, lon = (p[4] * 1e-7, p[5] * 1e-7) if self._frame_int else (p[4], p[5])
+        if math.isfinite(lat) and math.isfinite(lon):
+            target[:2] = ap.nav.local_of(lat, lon, 0.0, 6)[:2]
+        if math.isfinite(p[6]):
+            target[2] = ap.nav.local_of(0.0, 0.0, p[6], frame)[2]
+        if not ap.armed:
+            return  # PX4 (navigator_main.cpp): accepted, but taken only while armed
+        ap.nav.reposition(s, target, p[0] if math.isfinite(p[0]) else -1.0, p[3])
+
+    def _cmd_mission_start(self, f: Frame, p: list[float]) -> None:
+        """MISSION_START (Commander): DENIED without a valid mission or with param1 out of
+        range; else MISSION and arm."""
+        ap = self.ap
+        cmd = M.MAV_CMD_MISSION_START
+        n = len(ap.missions.mission)
+        first = int(p[0]) if math.isfinite(p[0]) else -1
+        if not ap.missions.valid() or not -1 <= first < n:
+            self._ack(f, cmd, DENIED)
+            return
+        if first >= 0:
+            ap.missions.set_current(first)
+        res, _ = ap.request_mode(modes.MISSION)
+        if res == ACCEPTED and not ap.armed:
+            denied = ap.arming_denied()
+            if denied is not None:
+                res = TEMPORARILY_REJECTED
+                ap._event("arm_denied", f"Arming denied: {denied}", SEV_CRITICAL)
+            else:
+                ap._arm()
+        self._ack(f, cmd, res)
+
+    def _cmd_set_mission_current(self, f: Frame, p: list[float]) -> None:
+        ap = self.ap
+        cmd = M.MAV_CMD_DO_SET_MISSION_CURRENT
+        if not math.isfinite(p[0]) or not ap.missions.set_current(int(p[0])):
+            self._ack(f, cmd, DENIED)
+            return
+        self._ack(f, cmd, ACCEPTED)
+        if ap.mode == modes.MISSION and ap.armed:
+            ap.navigation.start_task()
+        ap._broadcast(ap.navigation.make_mission_current())
+
+    def _cmd_change_speed(self, f: Frame, p: list[float]) -> None:
+        if not math.isfinite(p[1]):
+            self._ack(f, M.MAV_CMD_DO_CHANGE_SPEED, DENIED)
+            return
+        self.ap.nav.cruise_override = p[1] if p[1] > 0 else -1.0
+        self._ack(f, M.MAV_CMD_DO_CHANGE_SPEED, ACCEPTED)
 
     def _cmd_terminate(self, f: Frame, p: list[float]) -> None:
         cmd = M.MAV_CMD_DO_FLIGHTTERMINATION
@@ -255,9 +356,11 @@ class Commands:
             return
         self._ack(f, cmd, UNSUPPORTED)
 
-    # MAV_PROTOCOL_CAPABILITY bits PX4 sets (mavlink_main.cpp send_autopilot_capabilities),
-    # less SET_POSITION_TARGET_LOCAL_NED (no horizontal flight yet) and the mission ones.
-    CAPABILITIES = 0x1 | 0x2 | 0x8 | 0x10 | 0x20 | 0x40 | 0x400 | 0x800 | 0x2000
+    # MAV_PROTOCOL_CAPABILITY bits PX4 sets (mavlink_main.cpp send_autopilot_capabilities):
+    # MISSION_FLOAT/INT, PARAM_FLOAT, COMMAND_INT, PARAM_ENCODE_BYTEWISE, FTP,
+    # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED, SET_ACTUATOR_TARGET,
+    # FLIGHT_TERMINATION, MAVLINK2, MISSION_FENCE, MISSION_RALLY (= 60 671).
+    CAPABILITIES = 0xECFF
 
     def _autopilot_version(self) -> Any:
         sw = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF  # reports itself as 1.14.0 release

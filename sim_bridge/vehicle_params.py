@@ -29,6 +29,7 @@ PX4_SPECS: tuple[Spec, ...] = (
     ("COM_RC_IN_MODE", INT32, 4, 0, 4, "manual control input (4: none, as in SITL without RC)"),
     ("NAV_RCL_ACT", INT32, 2, 0, 6, "manual control loss action: 1 Hold 2 Return 3 Land ..."),
     ("COM_TAKEOFF_ACT", INT32, 0, 0, 1, "after takeoff: 0 Hold, 1 Mission"),
+    ("COM_SPOOLUP_TIME", REAL32, 1.0, 0.0, 30.0, "arming to takeoff delay (s)"),
     # src/modules/navigator/mission_params.c, navigator_params.c, rtl_params.c
     ("MIS_TAKEOFF_ALT", REAL32, 2.5, 0.0, 80.0, "takeoff altitude above home (m)"),
     ("NAV_ACC_RAD", REAL32, 10.0, 0.05, 200.0, "waypoint acceptance radius (m)"),

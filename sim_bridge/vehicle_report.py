@@ -6,11 +6,13 @@ on both links at one instant is built once.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge import telemetry as tm
+from sim_bridge.inner_loops import SP_TRAJECTORY
 
 if TYPE_CHECKING:
     from sim_bridge.autopilot import Autopilot
@@ -66,7 +68,7 @@ class Reports:
         if mid == tm.HOME_POSITION:
             return self._home_position()
         if mid == tm.MISSION_CURRENT:
-            return self.ap.mav.mission_current_encode(0)
+            return self.ap.navigation.make_mission_current()
         meas = self.ap.measurement()
         h = self.ap.horizontal()
         home_alt = self.ap.v.home_alt_m
@@ -112,11 +114,22 @@ class Reports:
         raise KeyError(mid)
 
     def _position_target(self) -> Any:
-        nan = float("nan")
+        """The trajectory setpoint the position controller flies (type_mask: the fields
+        it does not control), as PX4's POSITION_TARGET_LOCAL_NED stream."""
+        kind, sp = self.ap.control_kind()
+        nan = math.nan
+        vals = [nan] * 11 if kind != SP_TRAJECTORY else [float(v) for v in sp[:11]]
+        mask = 0
+        for i, v in enumerate(vals[:9]):
+            if not math.isfinite(v):
+                mask |= 1 << i
+        if not math.isfinite(vals[9]):
+            mask |= 1024
+        if not math.isfinite(vals[10]):
+            mask |= 2048
         return self.ap.mav.position_target_local_ned_encode(
-            self.ap.t_ms(), M.MAV_FRAME_LOCAL_NED, 0xFFF, nan, nan, -self.ap.hold_z, nan, nan, nan,
-            nan, nan, nan, self.ap.hold_psi, nan,
-        )  # fmt: skip
+            self.ap.t_ms(), M.MAV_FRAME_LOCAL_NED, mask, *vals
+        )
 
     def _home_position(self) -> Any:
         v = self.ap.v

@@ -150,9 +150,9 @@ def test_autopilot_version_and_protocol_version(ap: Autopilot, gcs: Client) -> N
     out = command(ap, gcs, 512, 148)
     (v,) = of_type(out, "AUTOPILOT_VERSION")
     caps = int(v.capabilities)
-    for bit in (0x10, 0x40, 0x2000):  # PARAM_ENCODE_BYTEWISE, SET_ATTITUDE_TARGET, MAVLINK2
-        assert caps & bit, hex(bit)
-    assert not caps & 0x80  # no position setpoints yet: not claimed
+    for bit in (0x4, 0x10, 0x40, 0x80, 0x2000, 0x4000, 0x8000):  # MISSION_INT, BYTEWISE,
+        assert caps & bit, hex(bit)  # SET_ATTITUDE_TARGET, SET_POSITION_TARGET_LOCAL_NED...
+    assert caps == 0xECFF  # PX4's exact set (mavlink_main.cpp), GLOBAL_INT not claimed
     for cmd, p1 in ((512, 300), (519, 0)):
         drain(ap)
         ap.handle(gcs.frame(gcs.mav.command_long_encode(1, 1, cmd, 0, p1, 0, 0, 0, 0, 0, 0)))
