@@ -260,7 +260,7 @@ class Autopilot:
             return SP_OFF, np.zeros(N_SP)
         if self.mode == modes.OFFBOARD_MODE and self.offboard_sp.kind != SP_OFF:
             sp = self.offboard_sp
-            if sp.kind == SP_TRAJECTORY and not osp.trajectory_valid(sp.values):
+            if not sp.complete:
                 # mc_pos_control's failsafe for an incomplete setpoint: stop and wait
                 return SP_TRAJECTORY, self._stop_setpoint()
             return sp.kind, sp.values
@@ -619,7 +619,10 @@ class Autopilot:
         return self.nav.local_of(lat, lon, alt, frame)
 
     def _setpoint(self, kind: int, values: np.ndarray) -> None:
-        self.offboard_sp = Setpoint(kind, values, self.now, kind in (SP_ATTITUDE, SP_TRAJECTORY))
+        complete = kind != SP_TRAJECTORY or osp.trajectory_valid(values)
+        self.offboard_sp = Setpoint(
+            kind, values, self.now, kind in (SP_ATTITUDE, SP_TRAJECTORY), complete
+        )
 
     @property
     def setpoint_kind(self) -> str:

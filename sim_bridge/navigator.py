@@ -275,12 +275,14 @@ class Navigator:
             if s.armed_s < self.param("COM_SPOOLUP_TIME"):
                 return None  # PX4: motors spin up before the climb
             self.phase = "climb"
+            self.phase_t = s.t_s
         c.acc_xy = self.param("MPC_ACC_HOR")
         ramp = self.param("MPC_TKO_RAMP_T")
         # the climb rate ramps up over MPC_TKO_RAMP_T as PX4's takeoff state machine does
         c.step(TICK_S, s.pos)
         if ramp > 0 and c.vel[2] < 0:
-            c.vel[2] = max(c.vel[2], -c.v_up * min(1.0, (s.armed_s + 1e-9) / max(ramp, 1e-3)))
+            ramp_share = min(1.0, (s.t_s - self.phase_t + TICK_S) / max(ramp, 1e-3))
+            c.vel[2] = max(c.vel[2], -c.v_up * ramp_share)
         tilt = math.radians(self.param("MPC_TILTMAX_LND"))
         if abs(s.pos[2] - self.takeoff_alt) < self.param("NAV_MC_ALT_RAD") and (
             abs(c.pos[2] - self.takeoff_alt) < 0.05

@@ -38,6 +38,7 @@ class Setpoint:
     values: np.ndarray = field(default_factory=lambda: np.zeros(N_SP))
     t_s: float = -1e9
     attitude_controlled: bool = False  # HEARTBEAT's STABILIZE flag in OFFBOARD
+    complete: bool = True  # a trajectory setpoint PositionControl accepts (_inputValid)
 
 
 class Rejected(Exception):

@@ -17,7 +17,6 @@ from sim_bridge.disturbances import N_DR, measure, noise_model
 from sim_bridge.dynamics import (
     MODEL_DECENTRALIZED,
     N_X,
-    PL_B,
     PL_ETA1,
     PL_G,
     PL_JX,
@@ -51,7 +50,15 @@ from sim_bridge.inner_loops import (
 )
 from sim_bridge.position_control import N_PC, N_PS
 from sim_bridge.stepping import draws_at
-from sim_bridge.translation import HP_DRAG, HP_GUST_A, HP_GUST_STD, HP_WIND, N_HP, N_HX
+from sim_bridge.translation import (
+    HP_DRAG,
+    HP_GUST_A,
+    HP_GUST_STD,
+    HP_WIND,
+    N_HP,
+    N_HX,
+    collective_thrust,
+)
 
 GUST_STREAM = 0x6057  # the gusts' own random stream (flight n: GUST_STREAM + n)
 
@@ -277,10 +284,8 @@ class PaperPlant:
         return self._meas.copy()
 
     def thrust_n(self) -> float:
-        if self.pl[PL_MODEL] == MODEL_DECENTRALIZED:
-            return float(self.u[0])
-        w = self.rotor_speeds()
-        return float(self.pl[PL_B] * np.sum(w * w))
+        # compiled: the battery model asks every advance (the rotors' efficiencies in)
+        return collective_thrust(self.pl, self.x, self.u, self.ws)
 
     def rotor_speeds(self) -> np.ndarray:
         if self.pl[PL_TAU_M] > 0.0:

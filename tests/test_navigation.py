@@ -81,11 +81,14 @@ def test_takeoff_to_mis_takeoff_alt_then_hold(ap: Autopilot, gcs: Client) -> Non
 
 def test_takeoff_below_the_minimum_uses_mis_takeoff_alt(ap: Autopilot, gcs: Client) -> None:
     # MAVProxy's `takeoff 5` sends param7 = 5 m AMSL, below home at 488 m
-    assert command(ap, gcs, 22, 0, 0, 0, 0, 0, 0, 5.0) == 0
+    drain(ap)
+    ap.handle(gcs.frame(gcs.mav.command_long_encode(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 5.0)))
+    out = drain(ap)
+    assert [m.result for m in of_type(out, "COMMAND_ACK")] == [0]
+    assert any("minimum takeoff" in m.text for m in of_type(out, "STATUSTEXT"))
     assert ap.mode == modes.TAKEOFF  # disarmed: accepted, the climb waits for arming
     assert command(ap, gcs, 400, 1) == 0
-    out = run(ap, 8)
-    assert any("minimum takeoff" in m.text for m in of_type(out, "STATUSTEXT")) or True
+    run(ap, 8)
     assert -ned(ap)[2] == pytest.approx(2.5, abs=0.1) and ap.mode == modes.HOLD
 
 

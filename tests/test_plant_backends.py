@@ -116,3 +116,27 @@ def test_seeded_and_repeatable(plant: PlantBackend) -> None:
 def test_blow_up_is_reported_not_raised(plant: PlantBackend) -> None:
     ok = plant.step(SP_ACTUATOR, np.array([math.inf, 0.0, 0.0, 0.0]), 10)
     assert ok is False or np.all(np.isfinite(plant.truth()))
+
+
+def test_translation_follows_the_thrust_vector(plant: PlantBackend) -> None:
+    """Both backends move north when pitched nose-down and east when rolled right (NED,
+    PX4's conventions), and the position controller flies both to a point."""
+    from sim_bridge.inner_loops import N_SP, SP_TRAJECTORY
+    from sim_bridge.position_control import TS_POS, TS_YAW, params_vector
+    from sim_bridge.vehicle_params import make_table
+
+    plant.step(SP_HOLD, np.array([1.5, 0.0, 0.0, 0.0]), secs(plant, 5.0))
+    f = plant.hover_thrust_n() * 1.02
+    plant.step(SP_ATTITUDE, np.array([0.1, -0.1, 0.0, f]), secs(plant, 1.5))
+    h = plant.horizontal()
+    assert h[0] > 0.3 and h[1] > 0.3 and h[2] > 0.3 and h[3] > 0.3, h
+    cfg = plant.cfg  # type: ignore[attr-defined]
+    t = make_table(cfg, plant.dt, lambda n, v: None)
+    fmax = cfg.vehicle.thrust_max_n
+    plant.set_position_control(params_vector(t.value, fmax, plant.hover_thrust_n() / fmax))
+    sp = np.full(N_SP, np.nan)
+    sp[TS_POS : TS_POS + 3] = [-3.0, 2.0, -2.0]
+    sp[TS_YAW] = 0.0
+    plant.step(SP_TRAJECTORY, sp, secs(plant, 15.0))
+    h, x = plant.horizontal(), plant.truth()
+    assert abs(h[0] + 3.0) < 0.3 and abs(h[1] - 2.0) < 0.3 and abs(x[6] - 2.0) < 0.3, (h, x[6])
