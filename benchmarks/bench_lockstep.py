@@ -116,12 +116,61 @@ def one_run(seconds: float, position: bool = False) -> float:
     return simulated / wall
 
 
+def in_process(seconds: float, position: bool) -> float:
+    """The vehicle's own work per period without sockets or a second process: decode the
+    setpoint, advance 4 ms, pack the telemetry. What the lockstep rate would be with a
+    free round trip."""
+    from quadmrac_offboard.common.config import bundled_config_path, load_config
+    from sim_bridge.autopilot import Autopilot
+    from sim_bridge.plant_backend import PaperPlant
+    from sim_bridge.server import warm_up
+
+    cfg = load_config(bundled_config_path("px4.toml" if position else "demo.toml"))
+    plant = PaperPlant(cfg)
+    warm_up(plant)
+    ap = Autopilot(cfg, plant)
+    client, vehicle = MavCodec(255, 190), MavCodec(1, 1)
+    mav = client.mav
+    if position:
+        sp = client.pack(
+            mav.set_position_target_local_ned_encode(
+                0, 1, 1, 1, 0x09F8, 5.0, 0.0, -3.0, 0, 0, 0, 0, 0, 0, 0.0, 0.0
+            )
+        )
+    else:
+        sp = client.pack(
+            mav.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, HOVER] + [0] * 4)
+        )
+    for cmd in ((511, 30, 4000), (176, 1, 6), (400, 1, 0)):
+        data = client.pack(mav.command_long_encode(1, 1, cmd[0], 0, cmd[1], cmd[2], 0, 0, 0, 0, 0))
+        for f in vehicle.feed(sp + data):
+            ap.handle(f)
+    period = round(0.004 / ap.dt)
+    n = round(seconds / 0.004)
+    t = time.perf_counter()
+    for _ in range(n):
+        for f in vehicle.feed(sp):
+            ap.handle(f)
+        ap.advance(period)
+        msgs, ap.outbox = ap.outbox, []
+        for m in msgs:
+            vehicle.pack(m)
+    return seconds / (time.perf_counter() - t)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=50.0, help="simulated flight per run")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--position", action="store_true", help="position setpoints (px4.toml)")
+    ap.add_argument(
+        "--no-sockets", action="store_true", help="the vehicle's work only, in this process"
+    )
     args = ap.parse_args()
+    if args.no_sockets:
+        r = [in_process(args.seconds, args.position) for _ in range(args.runs)]
+        print(f"in process (no sockets): median {statistics.median(r):.1f}x real time")
+        return
     rates = [one_run(args.seconds, args.position) for _ in range(args.runs)]
     what = "position controller" if args.position else "minimal client"
     print(

@@ -508,6 +508,7 @@ class Autopilot:
         # A new flight: the plant restarts from the configured initial state on a fresh
         # random stream, as a batch run with this seed does (flight n: stream n - 1).
         self.plant.reset(self.flights - 1)
+        self.reports.invalidate()
         self._pc_dirty = True
         self._last_kind = SP_OFF
         self._apply_motor_failures()

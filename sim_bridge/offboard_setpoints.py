@@ -26,7 +26,7 @@ from sim_bridge.inner_loops import (
     SP_RATES,
     SP_TRAJECTORY,
 )
-from sim_bridge.position_control import TS_ACC, TS_POS, TS_TILT, TS_VEL, TS_YAW, TS_YAWRATE
+from sim_bridge.position_control import TS_ACC, TS_POS, TS_VEL
 
 
 @dataclass
@@ -151,23 +151,25 @@ def position_target(
                 v[:] = [math.nan] * 3  # PX4: the whole vector, if any component is ignored
             else:
                 v[0], v[1] = c * v[0] - s * v[1], s * v[0] + c * v[1]
-    vals = [*pos, *vel, *acc]
-    if any(math.isinf(x) for x in vals) or not any(math.isfinite(x) for x in vals):
-        raise Rejected("non-finite setpoint")
-    if any(abs(x) > 1e5 for x in vals if math.isfinite(x)):
-        raise Rejected("setpoint out of range")
-    sp = np.full(N_SP, math.nan)
-    sp[TS_POS : TS_POS + 3] = pos
-    sp[TS_VEL : TS_VEL + 3] = vel
-    sp[TS_ACC : TS_ACC + 3] = acc
     yaw_sp = math.nan if mask & IGNORE_YAW else float(m.yaw)
     rate = math.nan if mask & IGNORE_YAW_RATE else float(m.yaw_rate)
+    vals = [*pos, *vel, *acc]
+    controlled = False
+    for x in vals:  # one pass: finite or NaN, and within reach
+        if x != x:
+            continue
+        if math.isinf(x):
+            raise Rejected("non-finite setpoint")
+        if abs(x) > 1e5:
+            raise Rejected("setpoint out of range")
+        controlled = True
+    if not controlled:
+        raise Rejected("non-finite setpoint")
     for y in (yaw_sp, rate):
-        if math.isinf(y) or (math.isfinite(y) and abs(y) > 100.0):
+        if math.isinf(y) or abs(y) > 100.0:
             raise Rejected("yaw setpoint out of range")
-    sp[TS_YAW] = yaw_sp
-    sp[TS_YAWRATE] = rate
-    sp[TS_TILT] = math.nan
+    # TS_POS, TS_VEL, TS_ACC, TS_YAW, TS_YAWRATE, TS_TILT in order (position_control.py)
+    sp = np.array([*vals, yaw_sp, rate, math.nan])
     return SP_TRAJECTORY, sp
 
 

@@ -330,7 +330,10 @@ class Commands:
         mid = int(p[0])
         self._ack(f, M.MAV_CMD_GET_MESSAGE_INTERVAL, ACCEPTED)
         us = self.ap.links[self.ap._rx_link].interval_us(mid) if mid in STREAMABLE else 0.0
-        self.ap._reply(self.ap.mav.message_interval_encode(mid, round(us)))
+        # clamped to the fields' types: a rate of 1e-9 Hz must not fail to pack
+        self.ap._reply(
+            self.ap.mav.message_interval_encode(mid & 0xFFFF, int(min(round(us), 2**31 - 1)))
+        )
 
     def _cmd_request_message(self, f: Frame, p: list[float]) -> None:
         if not _finite(p[0]):

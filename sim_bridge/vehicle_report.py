@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge import telemetry as tm
@@ -28,12 +30,24 @@ class Reports:
         self._cache_step = -1
         self._cache: dict[int, Any] = {}
 
-    def make_message(self, mid: int) -> Any:
-        """One telemetry message of id ``mid`` for the present instant (built once per
-        instant: both links send the same bytes)."""
+    def invalidate(self) -> None:
+        """The state changed within the instant (an arming restarted the plant): build
+        afresh."""
+        self._cache_step = -1
+
+    def _state(self) -> tuple[np.ndarray, np.ndarray]:
+        """This instant's estimate: measurement and horizontal state, computed once."""
         if self._cache_step != self.ap.steps:
             self._cache_step = self.ap.steps
             self._cache = {}
+            self._meas = self.ap.measurement()
+            self._h = self.ap.horizontal()
+        return self._meas, self._h
+
+    def make_message(self, mid: int) -> Any:
+        """One telemetry message of id ``mid`` for the present instant (built once per
+        instant: both links send the same bytes)."""
+        self._state()
         msg = self._cache.get(mid)
         if msg is None:
             msg = self._build(mid)
@@ -69,8 +83,7 @@ class Reports:
             return self._home_position()
         if mid == tm.MISSION_CURRENT:
             return self.ap.navigation.make_mission_current()
-        meas = self.ap.measurement()
-        h = self.ap.horizontal()
+        meas, h = self._state()
         home_alt = self.ap.v.home_alt_m
         if mid == tm.ATTITUDE:
             return tm.attitude(self.ap.mav, self.ap.t_ms(), meas)

@@ -254,3 +254,10 @@ def test_global_int_projects_about_home() -> None:
     _, sp = osp.position_target(m, 0.0, to_local)
     assert sp[TS_POS] == pytest.approx(10.0, abs=0.01)  # 900e-7 deg of latitude ≈ 10 m
     assert sp[TS_POS + 2] == pytest.approx(-12.0)
+
+
+def test_trajectory_setpoint_layout() -> None:
+    """offboard_setpoints.position_target builds the vector in this order."""
+    from sim_bridge.position_control import N_TS, TS_TILT
+
+    assert (TS_POS, TS_VEL, TS_ACC, TS_YAW, TS_YAWRATE, TS_TILT, N_TS) == (0, 3, 6, 9, 10, 11, 12)

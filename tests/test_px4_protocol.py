@@ -254,3 +254,13 @@ def test_gcs_link_over_udp_like_qgroundcontrol() -> None:
     types = {m.get_type() for m in got}
     assert {"HEARTBEAT", "ATTITUDE", "SYS_STATUS", "GPS_RAW_INT", "PARAM_VALUE"} <= types
     assert report["gcs"] is not None
+
+
+def test_extreme_in_range_values_answer_within_their_wire_types(ap: Autopilot, gcs: Client) -> None:
+    """A client must not be able to make a reply fail to pack: an interval of 10^15 µs is
+    a valid request, and its MESSAGE_INTERVAL carries INT32's largest value."""
+    assert acks(command(ap, gcs, 511, 30, 1e15), 511) == [0]
+    out = command(ap, gcs, 510, 30)
+    (mi,) = of_type(out, "MESSAGE_INTERVAL")
+    assert mi.interval_us == 2**31 - 1
+    assert ap.rejects == {} or not any(k.startswith("error") for k in ap.rejects)
