@@ -10,7 +10,6 @@ import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-
 from pymavlink.dialects.v20 import common as mavlink
 
 from sim_bridge import telemetry as tm
