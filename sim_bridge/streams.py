@@ -71,17 +71,23 @@ class StreamSchedule:
         self.dt = dt
         self.intervals: dict[int, int] = {}
         self.next_due: dict[int, int] = {}
+        self._soonest = 0  # the earliest next_due of an active stream (cached)
         for mid, hz in self.defaults.items():
             self.set_rate(mid, hz, 0)
 
     def set_rate(self, msgid: int, hz: float, steps: int) -> None:
         if hz <= 0:
             self.intervals[msgid] = 0
-            return
-        n = max(1, round(1.0 / (min(hz, MAX_RATE_HZ) * self.dt)))
-        self.intervals[msgid] = n
-        # on the stream's grid; at boot (nothing scheduled yet) the first sample is at t = 0
-        self.next_due[msgid] = (steps // n + 1) * n if msgid in self.next_due else 0
+        else:
+            n = max(1, round(1.0 / (min(hz, MAX_RATE_HZ) * self.dt)))
+            self.intervals[msgid] = n
+            # on the stream's grid; at boot (nothing scheduled) the first sample is at t = 0
+            self.next_due[msgid] = (steps // n + 1) * n if msgid in self.next_due else 0
+        self._update_soonest()
+
+    def _update_soonest(self) -> None:
+        due = [d for m, d in self.next_due.items() if self.intervals.get(m)]
+        self._soonest = min(due) if due else 1 << 62
 
     def default(self, msgid: int) -> float:
         return self.defaults.get(msgid, 0.0)
@@ -93,15 +99,20 @@ class StreamSchedule:
 
     def due(self, steps: int) -> list[int]:
         """Streams due at this instant (HEARTBEAT first, then EMIT_ORDER); each moves on."""
+        if steps < self._soonest:
+            return []
         out = []
         for mid in (tm.HEARTBEAT, *tm.EMIT_ORDER):
             n = self.intervals.get(mid)
             if n and self.next_due.get(mid, 0) <= steps:
                 out.append(mid)
                 self.next_due[mid] = (steps // n + 1) * n
+        self._update_soonest()
         return out
 
     def next_instant(self, steps: int) -> int | None:
         """The next step at which any stream is due (after ``steps``)."""
+        if self._soonest > steps:
+            return self._soonest if self._soonest < 1 << 62 else None
         pending = [d for m, d in self.next_due.items() if self.intervals.get(m) and d > steps]
         return min(pending) if pending else None
