@@ -45,7 +45,8 @@ def test_mavsdk_transport_flies_the_rates_output(tmp_path: Path) -> None:
     assert "armed" in kinds and "flight_end" in kinds
     # The vehicle got the body-rate setpoints at the control rate, and landed and disarmed.
     assert rep["handled"]["SET_ATTITUDE_TARGET"] > 900
-    assert [e["kind"] for e in rep["events"]][-1] == "disarmed"
+    # (after the disarm PX4 goes back to the mode before the landing: "mode_restored")
+    assert [e["kind"] for e in rep["events"]][-2:] == ["disarmed", "mode_restored"]
 
 
 def test_mavsdk_transport_refuses_the_actuator_output(capsys: pytest.CaptureFixture[str]) -> None:
