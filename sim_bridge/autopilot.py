@@ -479,6 +479,22 @@ class Autopilot:
             return
         self._enter(mode)
 
+    def reboot(self) -> None:
+        """A reboot of the autopilot (disarmed only): boot mode, no termination, no failsafe,
+        no offboard signal, injected failures cleared; parameters and stored missions kept
+        (PX4 keeps them in flash). Simplified: time_boot_ms goes on (PX4's restarts)."""
+        self.terminated = False
+        self.in_failsafe = False
+        self.mode = self.mode_after_disarm = modes.BOOT_MODE
+        self.offboard_sp = Setpoint()
+        self.injected = fi.Injected(seed=self.cfg.run.seed)
+        self.nav.task = "idle"
+        self.nav_sp = None
+        self.plant.reset(PREFLIGHT_STREAM)
+        self.reports.invalidate()
+        self._event("reboot", "Rebooting autopilot", SEV_WARNING)
+        self._heartbeat()
+
     def _terminate(self) -> None:
         self.terminated = True
         self.mode = modes.TERMINATED

@@ -113,6 +113,7 @@ class Commands:
             M.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
             M.MAV_CMD_DO_CHANGE_SPEED: self._cmd_change_speed,
             M.MAV_CMD_DO_FLIGHTTERMINATION: self._cmd_terminate,
+            M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: self._cmd_reboot,
             M.MAV_CMD_INJECT_FAILURE: self._cmd_inject_failure,
         }
 
@@ -267,6 +268,20 @@ class Commands:
             return
         self.ap.nav.cruise_override = p[1] if p[1] > 0 else -1.0
         self._ack(f, M.MAV_CMD_DO_CHANGE_SPEED, ACCEPTED)
+
+    def _cmd_reboot(self, f: Frame, p: list[float]) -> None:
+        """PREFLIGHT_REBOOT_SHUTDOWN (Commander): param1 0 does nothing (ACCEPTED); 1 or 3
+        (reboot) ACCEPTED while disarmed, the only way out of TERMINATION; anything else,
+        or armed, DENIED."""
+        cmd = M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+        p1 = round(p[0]) if math.isfinite(p[0]) else -1
+        if p1 == 0:
+            self._ack(f, cmd, ACCEPTED)
+        elif p1 in (1, 3) and not self.ap.armed:
+            self._ack(f, cmd, ACCEPTED)
+            self.ap.reboot()
+        else:
+            self._ack(f, cmd, DENIED)
 
     def _cmd_terminate(self, f: Frame, p: list[float]) -> None:
         cmd = M.MAV_CMD_DO_FLIGHTTERMINATION

@@ -264,3 +264,15 @@ def test_extreme_in_range_values_answer_within_their_wire_types(ap: Autopilot, g
     (mi,) = of_type(out, "MESSAGE_INTERVAL")
     assert mi.interval_us == 2**31 - 1
     assert ap.rejects == {} or not any(k.startswith("error") for k in ap.rejects)
+
+
+def test_only_a_reboot_leaves_flight_termination(ap: Autopilot, gcs: Client) -> None:
+    assert acks(command(ap, gcs, 185, 1), 185) == [2]  # disarmed: DENIED
+    assert acks(command(ap, gcs, 400, 1), 400) == [0]
+    assert acks(command(ap, gcs, 185, 1), 185) == [0] and ap.terminated and not ap.armed
+    assert acks(command(ap, gcs, 176, 1, 4, 3), 176) == [1]  # nothing leaves TERMINATION
+    assert acks(command(ap, gcs, 400, 1), 400) == [1]
+    assert acks(command(ap, gcs, 246, 1), 246) == [0]  # reboot (disarmed)
+    assert ap.mode == (4, 3) and not ap.terminated
+    assert acks(command(ap, gcs, 400, 1), 400) == [0]
+    assert acks(command(ap, gcs, 246, 1), 246) == [2]  # armed: DENIED

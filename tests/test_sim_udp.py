@@ -164,6 +164,9 @@ def run_fuzz(sim: Sim, n: int) -> None:
     sim.wait_drained()
     # Still obeys: a clean arm sequence works after the storm.
     sim.command(400, 0, 21196)  # whatever the fuzz did (it may have armed), disarm
+    # it may also have sent a valid DO_FLIGHTTERMINATION: as on PX4, only a reboot leaves
+    # TERMINATION
+    assert sim.command(246, 1).result == 0
     stream_for(sim, 1.3, 0.0)
     assert sim.command(176, 1, 6).result == 0
     assert sim.command(400, 1).result == 0
