@@ -25,7 +25,8 @@ def paper_cfg() -> ExperimentConfig:
 
 @pytest.fixture
 def sim_proc(tmp_path: Path) -> Iterator[SimProcess]:
-    """``quadmrac sim`` (real time, paper plant) as a process on free loopback ports."""
+    """``quadmrac sim`` (real time, its default vehicle: configs/px4.toml) as a process on
+    free loopback ports."""
     s = SimProcess(tmp_path)
     try:
         yield s

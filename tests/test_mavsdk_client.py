@@ -26,9 +26,10 @@ from mavsdk.asyncio.plugins.telemetry import FlightMode, LandedState, TelemetryA
 from tests.sim_process import SimProcess  # noqa: E402
 
 T = TypeVar("T")
-# Normalised hover thrust of the paper's vehicle: m g / thrust_max = 1.79 * 9.81 / 40. The
-# take-off runs above it, the rest a little below, so the vehicle stays low and lands fast.
-HOVER = 1.79 * 9.81 / 40.0
+# Normalised hover thrust of the simulator's default vehicle (configs/px4.toml: full thrust
+# twice the weight, MPC_THR_HOVER 0.5). The take-off runs above it, the rest a little
+# below, so the vehicle stays low and lands fast.
+HOVER = 0.5
 
 
 async def first(gen: AsyncIterator[T], limit_s: float = 5.0) -> T:
@@ -76,7 +77,7 @@ async def fly(sim_proc: SimProcess) -> dict[str, Any]:
 
         # Offboard with set_attitude: MAVSDK streams the setpoint at 20 Hz from the first
         # set_* call; the vehicle takes OFFBOARD after 1 s of stream (the PX4 docs' rule).
-        await off.set_attitude(Attitude(0.0, 0.0, 0.0, 0.5))
+        await off.set_attitude(Attitude(0.0, 0.0, 0.0, HOVER + 0.1))
         await asyncio.sleep(1.3)
         await act.arm()
         await off.start()

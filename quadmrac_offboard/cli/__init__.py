@@ -100,9 +100,21 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser(
         "sim", parents=[common], help="the MAVLink vehicle (a PX4 SITL stand-in) over UDP"
     )
-    s.add_argument("--bind", default="0.0.0.0:14580", help="local HOST:PORT to listen on")
     s.add_argument(
-        "--remote", default="127.0.0.1:14540", help="HOST:PORT to send to first ('none': wait)"
+        "--bind",
+        default="0.0.0.0:14580",
+        help="the offboard link's local HOST:PORT (or udpin:HOST:PORT, udp://HOST:PORT)",
+    )
+    s.add_argument(
+        "--remote",
+        default="127.0.0.1:14540",
+        help="HOST:PORT the offboard link sends to first ('none': wait to be heard)",
+    )
+    s.add_argument(
+        "--gcs",
+        default="127.0.0.1:14550",
+        help="HOST:PORT the ground-station link (bound on 18570, as PX4 SITL) sends to first, "
+        "where QGroundControl listens; 'none': no such link",
     )
     s.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
     s.add_argument("--backend", default="paper", choices=("paper", "jsbsim"))

@@ -85,9 +85,10 @@ def _hostport(text: str, flag: str) -> tuple[str, int]:
     return checks.resolvable(host, flag), port
 
 
-def _udp_addr(text: str, flag: str) -> tuple[str, int]:
+def _udp_addr(text: str, flag: str, who: str = "the proxy relays") -> tuple[str, int]:
     """A UDP address as HOST:PORT or as a UDP connection string of either style
-    (udpin:HOST:PORT, udp://:PORT...): the proxy relays datagrams, so UDP only."""
+    (udpin:HOST:PORT, udp://:PORT...), for the proxy and the simulator (UDP only, as PX4
+    SITL's MAVLink links)."""
     if ":" in text and text.split(":", 1)[0].lower() in (
         "udp",
         "udpin",
@@ -99,7 +100,7 @@ def _udp_addr(text: str, flag: str) -> tuple[str, int]:
         spec = _link(text, flag)
         if spec.kind not in ("udpin", "udpout"):
             raise checks.UsageError(
-                f"{flag} {text}: the proxy relays UDP datagrams, not {spec.kind}"
+                f"{flag} {text}: {who} UDP datagrams, not {spec.kind}"
             )
         return spec.host, spec.port
     return _hostport(text, flag)
@@ -210,8 +211,10 @@ def sim(args: argparse.Namespace) -> int:
     checks.output_file(None if args.report == "-" else args.report, "--report")
     checks.output_file(args.tlog, "--tlog")
     checks.output_file(args.truth, "--truth")
-    bind = _hostport(args.bind, "--bind")
-    remote = None if args.remote == "none" else _hostport(args.remote, "--remote")
+    speaks = "the simulator speaks (as PX4 SITL's links)"
+    bind = _udp_addr(args.bind, "--bind", speaks)
+    remote = None if args.remote == "none" else _udp_addr(args.remote, "--remote", speaks)
+    gcs = None if args.gcs == "none" else _udp_addr(args.gcs, "--gcs", speaks)
     cfg = load_config(_config_path(args.config, "px4.toml"))
     profile = _profile(args)
     if profile is not None and profile.has_link_faults:
@@ -231,6 +234,7 @@ def sim(args: argparse.Namespace) -> int:
             truth=args.truth,
             duration_s=args.duration,
             faults=profile,
+            gcs=gcs,
             **_signing(args),
         )
     except ValueError as exc:
@@ -241,12 +245,15 @@ def sim(args: argparse.Namespace) -> int:
             await server.open()
         except OSError as exc:
             raise checks.UsageError(f"--bind {args.bind}: {exc.strerror or exc}") from None
+        where = server.gcs_local
         LOG.info(
-            "%s plant, %s clock, listening on %s, sending to %s; Ctrl-C to stop",
+            "%s plant, %s clock, listening on %s, sending to %s; ground-station link %s; "
+            "Ctrl-C to stop",
             args.backend,
             args.clock,
             args.bind,
             args.remote,
+            "off" if where is None else f"on {where[0]}:{where[1]} sending to {args.gcs}",
         )
         return await server.run()
 
