@@ -99,9 +99,7 @@ def _udp_addr(text: str, flag: str, who: str = "the proxy relays") -> tuple[str,
     ):
         spec = _link(text, flag)
         if spec.kind not in ("udpin", "udpout"):
-            raise checks.UsageError(
-                f"{flag} {text}: {who} UDP datagrams, not {spec.kind}"
-            )
+            raise checks.UsageError(f"{flag} {text}: {who} UDP datagrams, not {spec.kind}")
         return spec.host, spec.port
     return _hostport(text, flag)
 
