@@ -17,6 +17,7 @@ from quadmrac_offboard.common.errors import ConfigError
 
 LawName = Literal["mrac", "sigma", "emod", "deadzone", "smooth_deadzone", "projection", "none"]
 CommandKind = Literal["constant", "square", "sine", "step"]
+StructureName = Literal["paper", "extended"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +56,80 @@ class ReferenceConfig:
 
 
 @dataclass(frozen=True)
+class ExtendedLawConfig:
+    """The extended law (docs/extended_mrac.md): Kx and Kr adapted as well as Θ, and a bias
+    d for constant disturbances, each estimate kept in a box from physical limits. Used by
+    the axes whose ``mrac.structure`` is "extended"; Θ̂'s gain is ``mrac.gamma``, and the
+    modification (e-mod, σ-mod, ...) and σ are ``mrac.law`` and ``mrac.sigma``."""
+
+    gamma_kx_angle: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0),
+        unit="N/rad² s (yaw N·m/rad² s)",
+        doc="adaptation gain of the angle feedback gain Kx0 (roll, pitch, yaw). 0 by "
+        "default: its regressor is the measured angle, whose noise biases the gradient "
+        "(E[x0 eᵀPB] = pb0 σn²: the gain stiffens under noise; docs/extended_mrac.md)",
+        ge=0,
+        le=1e6,
+        length=3,
+    )
+    gamma_kx_rate: tuple[float, ...] = param(
+        (40.0, 40.0, 40.0),
+        unit="N s/rad² (yaw N·m s/rad²)",
+        doc="adaptation gain of the rate feedback gain Kx1 (roll, pitch, yaw)",
+        ge=0,
+        le=1e6,
+        length=3,
+    )
+    gamma_kr: tuple[float, ...] = param(
+        (400.0, 400.0, 400.0),
+        unit="N/rad² s (yaw N·m/rad² s)",
+        doc="adaptation gain of the feedforward gain Kr (roll, pitch, yaw)",
+        ge=0,
+        le=1e6,
+        length=3,
+    )
+    gamma_bias: tuple[float, ...] = param(
+        (10.0, 10.0, 1.0),
+        unit="N²/rad s (yaw N²·m²/rad s)",
+        doc="adaptation gain of the bias d (roll, pitch, yaw)",
+        ge=0,
+        le=1e6,
+        length=3,
+    )
+    q_diag: tuple[float, ...] = param(
+        (30.0, 10.0),
+        doc="Q = diag(q) of the extended law's Lyapunov equation PAm + AmᵀP = -Q; eᵀPB "
+        "weighs the angle error pb0/pb1 = q0·2ξωn/(ωn²q1 + q0) against the rate error "
+        "(the paper's (1, 10): 0.024 rad/s, which leaves a constant offset to decay over "
+        "about 40 s)",
+        gt=0,
+        length=2,
+    )
+    lambda_range: tuple[float, ...] = param(
+        (0.33, 3.0),
+        doc="the true Λ lies within these factors of the nominal Λ (lowest, highest): the "
+        "projection boxes of Kx, Kr and Θ follow from it",
+        gt=0,
+        length=2,
+    )
+    bias_max: tuple[float, ...] = param(
+        (13.3, 13.3, 0.6),
+        unit="N, N, N·m",
+        doc="|d| bound per axis: the largest constant offset the rotors can produce (one "
+        "rotor's full thrust b ϖmax², and 2 κ ϖmax² on yaw, of the nominal plant)",
+        gt=0,
+        length=3,
+    )
+
+    def validate(self, path: str) -> None:
+        lo, hi = self.lambda_range
+        if not lo <= 1.0 <= hi:
+            raise ConfigError(
+                path, "mrac.extended.lambda_range", f"must bracket 1 (the nominal Λ), got {lo}, {hi}"
+            )
+
+
+@dataclass(frozen=True)
 class MracConfig:
     """Per-axis MRAC and its update law (PAPER.md §3)."""
 
@@ -85,6 +160,13 @@ class MracConfig:
         "lost samples: the reference model integrates the whole gap, Θ̂ at most this",
         ge=0,
     )
+    structure: tuple[StructureName, ...] = param(
+        ("paper", "paper", "paper"),
+        doc="per axis (roll, pitch, yaw): the paper's law (Θ adapted, Kx and Kr fixed), or "
+        "extended: Kx, Kr, Θ and a bias adapted ([mrac.extended], docs/extended_mrac.md)",
+        length=3,
+    )
+    extended: ExtendedLawConfig = field(default_factory=ExtendedLawConfig)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ the nominal vehicle model the controller believes in.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -42,19 +43,30 @@ from quadmrac_offboard.control.layout import (
     P_KX0,
     P_KX1,
     P_LAW,
+    P_G_BIAS,
+    P_G_KR,
+    P_G_KX0,
+    P_G_KX1,
     P_LEAK_IMPLICIT,
     P_PB0,
     P_PB1,
+    P_SGN_LAM,
     P_SIGMA,
+    P_STRUCT,
     P_THETA_MAX,
     P_U_MAX,
     P_U_MIN,
+    P_X_HI,
+    P_X_LO,
+    STRUCT_CODES,
+    STRUCT_PAPER,
 )
 
 if TYPE_CHECKING:
     from quadmrac_offboard.common.config import (
         AltitudeConfig,
         ExperimentConfig,
+        ExtendedLawConfig,
         MracConfig,
         PlantConfig,
         ReferenceConfig,
@@ -128,6 +140,77 @@ def axis_vector(
     return v
 
 
+@dataclass(frozen=True)
+class ExtendedAxis:
+    """One axis's extended-law parameters: gains of (ΔKx0, ΔKx1, ΔKr, d) and the boxes."""
+
+    gamma: tuple[float, float, float, float]
+    lo: tuple[float, float, float, float, float]  # ΔKx0, ΔKx1, ΔKr, Θ, d (layout.EXT_ESTIMATES)
+    hi: tuple[float, float, float, float, float]
+
+
+def extended_bounds(
+    design: AxisDesign, lambda_range: tuple[float, ...], bias_max: float, eps: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Projection boxes of (ΔKx0, ΔKx1, ΔKr, Θ, d) from physical limits
+    (docs/extended_mrac.md, "Bounds").
+
+    - Λ lies within ``lambda_range`` = (f_lo, f_hi) of the nominal: the matching gains of
+      Λ' = fΛ are Kx/f, Kr/f (A is known), so ΔKx* = Kx(1/f - 1), ΔKr* = Kr(1/f - 1).
+    - Θ* = c/Λ with |c| <= 1 (the triangle inequality of a rigid body's principal
+      inertias, |Jy - Jz| <= Jx and its turns): |Θ*| <= 1/(f_lo |Λ|).
+    - |d*| <= ``bias_max`` (what the rotors can produce).
+
+    Lavretsky-Wise projection keeps the estimate in the box of half-width R but needs the
+    ideal inside the inner box R/sqrt(1+ε): each box is the ideal's range widened by
+    sqrt(1+ε) about its centre."""
+    f_lo, f_hi = lambda_range
+    grow = math.sqrt(1.0 + eps)
+    ideal_lo: list[float] = []
+    ideal_hi: list[float] = []
+    for k in (float(design.kx[0]), float(design.kx[1]), float(design.kr)):
+        a, b = k * (1.0 / f_hi - 1.0), k * (1.0 / f_lo - 1.0)
+        ideal_lo.append(min(a, b))
+        ideal_hi.append(max(a, b))
+    th = 1.0 / (f_lo * abs(design.lam))
+    ideal_lo += [-th, -bias_max]
+    ideal_hi += [th, bias_max]
+    lo, hi = [], []
+    for a, b in zip(ideal_lo, ideal_hi, strict=True):
+        c, r = 0.5 * (a + b), 0.5 * (b - a) * grow
+        lo.append(c - r)
+        hi.append(c + r)
+    return tuple(lo), tuple(hi)
+
+
+def with_extended(v: np.ndarray, design: AxisDesign, ext: ExtendedAxis) -> np.ndarray:
+    """Make an axis row of :func:`axis_vector` the extended law's."""
+    v = v.copy()
+    v[P_STRUCT] = STRUCT_CODES["extended"]
+    v[P_SGN_LAM] = 1.0 if design.lam > 0 else -1.0
+    v[P_G_KX0], v[P_G_KX1], v[P_G_KR], v[P_G_BIAS] = ext.gamma
+    v[P_X_LO : P_X_LO + 5] = ext.lo
+    v[P_X_HI : P_X_HI + 5] = ext.hi
+    return v
+
+
+def extended_axis(
+    design: AxisDesign, cfg: ExtendedLawConfig, axis: int, eps: float
+) -> ExtendedAxis:
+    """The extended law's parameters of one axis from its config section."""
+    lo, hi = extended_bounds(design, cfg.lambda_range, cfg.bias_max[axis], eps)
+    return ExtendedAxis(
+        gamma=(
+            cfg.gamma_kx_angle[axis],
+            cfg.gamma_kx_rate[axis],
+            cfg.gamma_kr[axis],
+            cfg.gamma_bias[axis],
+        ),
+        lo=(lo[0], lo[1], lo[2], lo[3], lo[4]),
+        hi=(hi[0], hi[1], hi[2], hi[3], hi[4]),
+    )
+
+
 def rate_loop_plant(tau: float) -> tuple[np.ndarray, float]:
     """A and Λ of one axis seen through an autopilot's closed rate loop of time constant τ:
     ẋ1 = x2, ẋ2 = (u - x2)/τ + ΘΦ, u the commanded rate (docs/architecture.md derives the
@@ -184,6 +267,31 @@ def build_controller(
             for i in range(3)
         ]
     )
+    # The extended axes: their own Q (so P, eᵀPB and the bounds c1, c2 are the extended
+    # law's), the boxes and gains of [mrac.extended].
+    structure = getattr(mrac, "structure", ("paper",) * 3)
+    ds = list(designs)
+    for i in range(3):
+        if STRUCT_CODES[structure[i]] != STRUCT_PAPER:
+            xq = (mrac.extended.q_diag[0], mrac.extended.q_diag[1])
+            d = ds[i]
+            ds[i] = design_axis(d.lam, reference.xi, reference.omega_n_sq, xq, a=d.a, b=d.b)
+            ext = extended_axis(ds[i], mrac.extended, i, mrac.projection_eps)
+            row = axis_vector(
+                ds[i],
+                mrac.law,
+                mrac.gamma[i],
+                mrac.sigma,
+                mrac.deadzone_e0,
+                mrac.deadzone_delta,
+                mrac.theta_max,
+                mrac.projection_eps,
+                u_limit[i],
+                mrac.adapt_dt_max_s,
+                mrac.leakage == "implicit",
+            )
+            axp[i] = with_extended(row, ds[i], ext)
+    designs = (ds[0], ds[1], ds[2])
     alt = np.zeros(N_ALTP)
     alt[A_MASS] = plant.mass_kg
     alt[A_G] = plant.g_mps2

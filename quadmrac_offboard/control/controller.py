@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadmrac_offboard.control.build import ControllerVectors
+from quadmrac_offboard.control.extended_law import estimates
 from quadmrac_offboard.control.laws import LAW_CODES
 from quadmrac_offboard.control.layout import (
     C_FREEZE,
@@ -21,9 +22,17 @@ from quadmrac_offboard.control.layout import (
     N_MEAS,
     N_STATE,
     N_U,
+    P_G_BIAS,
+    P_G_KR,
+    P_G_KX0,
+    P_G_KX1,
     P_GAMMA,
+    P_KR,
+    P_KX0,
+    P_KX1,
     P_LAW,
     P_SIGMA,
+    P_STRUCT,
     S_INIT,
     S_THETA,
 )
@@ -98,3 +107,31 @@ class MracController:
             if any(not g >= 0 for g in gamma):
                 raise ValueError(f"gamma must be >= 0, got {gamma}")
             self.axp[:, P_GAMMA] = gamma
+
+    @property
+    def extended_axes(self) -> tuple[bool, bool, bool]:
+        """Which axes run the extended law (control/extended_law.py)."""
+        return (
+            bool(self.axp[0, P_STRUCT]),
+            bool(self.axp[1, P_STRUCT]),
+            bool(self.axp[2, P_STRUCT]),
+        )
+
+    def extended_estimates(self) -> np.ndarray:
+        """(3, 5): per axis ΔK̂x0, ΔK̂x1, ΔK̂r, Θ̂, d̂ (the gains less the nominal design)."""
+        return estimates(self.state)
+
+    def extended_gains(self) -> np.ndarray:
+        """(3, 5): per axis the gains flown, K̂x0, K̂x1, K̂r, and Θ̂, d̂."""
+        g = self.extended_estimates()
+        g[:, 0] += self.axp[:, P_KX0]
+        g[:, 1] += self.axp[:, P_KX1]
+        g[:, 2] += self.axp[:, P_KR]
+        return g
+
+    def set_extended_gamma(self, axis: int, gamma: tuple[float, float, float, float]) -> None:
+        """Adaptation gains of ΔKx0, ΔKx1, ΔKr and d̂ of one axis, in flight."""
+        if any(not g >= 0 for g in gamma):
+            raise ValueError(f"extended gains must be >= 0, got {gamma}")
+        self.axp[axis, P_G_KX0], self.axp[axis, P_G_KX1] = gamma[0], gamma[1]
+        self.axp[axis, P_G_KR], self.axp[axis, P_G_BIAS] = gamma[2], gamma[3]

@@ -35,7 +35,13 @@ S_U_LAST = 13  # last setpoint (4 values)
 # Whoever changes Am or Bm of a running controller must set S_RM_DT to 0 (nothing does).
 S_RM_DT = 17
 S_RM = 18
-N_STATE = 36
+# The extended law's estimates (control/extended_law.py), axis i at S_EXT + N_EXT_STATE i:
+# ΔKx0, ΔKx1, ΔKr (the adapted gains less the nominal design's) and the bias d̂; its Θ̂
+# is the paper's, at S_THETA + i. Zero for the paper's structure (nothing reads them).
+S_EXT = 36
+N_EXT_STATE = 4
+EX_DKX0, EX_DKX1, EX_DKR, EX_BIAS = range(N_EXT_STATE)
+N_STATE = S_EXT + 3 * N_EXT_STATE
 
 # Per-axis parameter vector (rows of the (3, N_AXP) matrix).
 (
@@ -61,8 +67,26 @@ N_STATE = 36
     P_U_MAX,
     P_ADAPT_DT_MAX,  # longest interval one adaptation step integrates (0: no limit)
     P_LEAK_IMPLICIT,  # 1: the leakage term of σ-mod/e-mod integrated implicitly
-) = range(22)
-N_AXP = 22
+    # The extended law (control/extended_law.py); P_STRUCT 0 is the paper's structure and
+    # the rest of this block is then unused.
+    P_STRUCT,  # STRUCT_PAPER or STRUCT_EXTENDED
+    P_SGN_LAM,  # sign of Λ (known; its size is not)
+    P_G_KX0,  # adaptation gains of ΔKx0, ΔKx1, ΔKr and the bias d̂ (Θ̂'s is P_GAMMA)
+    P_G_KX1,
+    P_G_KR,
+    P_G_BIAS,
+) = range(28)
+# Projection box of each estimate (ΔKx0, ΔKx1, ΔKr, Θ̂, d̂: EXT_ESTIMATES' order).
+P_X_LO = 28  # 5 lower bounds
+P_X_HI = 33  # 5 upper bounds
+N_AXP = 38
+# Structures (P_STRUCT): the paper's one-parameter law, the full direct MRAC with a bias.
+STRUCT_PAPER = 0
+STRUCT_EXTENDED = 1
+STRUCT_CODES: dict[str, int] = {"paper": STRUCT_PAPER, "extended": STRUCT_EXTENDED}
+# Order of the extended law's estimates wherever all five are listed (bounds, diagnostics).
+EXT_ESTIMATES = ("dkx0", "dkx1", "dkr", "theta", "bias")
+N_EXT = len(EXT_ESTIMATES)
 
 # Altitude PID parameter vector.
 A_MASS, A_G, A_KP, A_KI, A_KD, A_I_MIN, A_I_MAX, A_F_MIN, A_F_MAX, A_MIN_COS = range(10)

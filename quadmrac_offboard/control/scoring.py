@@ -20,6 +20,11 @@ import numpy as np
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.control.layout import (
     AXES,
+    EX_BIAS,
+    N_EXT,
+    N_EXT_STATE,
+    S_EXT,
+    S_THETA,
     D_ENORM,
     D_EPB,
     D_MU,
@@ -57,7 +62,12 @@ MT_N_MU_FULL = 47  # + axis: samples with μ >= 1 (adaptation fully on)
 MT_N_TRUTH = 50  # samples accumulate_truth has seen
 MT_SUM_ABS_EPB = 51  # + axis: Σ|eᵀPB| (e-mod's leakage is Γσ|eᵀPB|, σ-mod's Γσ)
 MT_SUM_PHI2 = 54  # + axis: Σ Φ² (the adaptive loop's gain on e scales with ΓΛΦ²)
-N_MT = 57
+# track_extended: the range each estimate of the extended law (ΔKx0, ΔKx1, ΔKr, Θ̂, d̂;
+# layout.EXT_ESTIMATES) covered over the run, at N_EXT i + j for axis i, estimate j.
+# They start at 0, where every estimate starts (the paper's axes: Θ̂ only, the rest 0).
+MT_EXT_MIN = 57
+MT_EXT_MAX = MT_EXT_MIN + 3 * N_EXT
+N_MT = MT_EXT_MAX + 3 * N_EXT
 
 
 @hot
@@ -127,6 +137,36 @@ def track_theta_peak(metrics: np.ndarray, diag: np.ndarray) -> None:
             metrics[MT_MAX_THETA_ABS + i] = abs(th)
 
 
+@hot
+def track_extended(metrics: np.ndarray, state: np.ndarray) -> None:
+    """Lowest and highest value of every estimate of the extended law so far (drift, and
+    whether projection held them in their boxes)."""
+    for i in range(3):
+        ie = S_EXT + N_EXT_STATE * i
+        for j in range(N_EXT):
+            if j == 3:
+                v = state[S_THETA + i]
+            elif j == 4:
+                v = state[ie + EX_BIAS]
+            else:
+                v = state[ie + j]  # EX_DKX0, EX_DKX1, EX_DKR are 0, 1, 2
+            k = N_EXT * i + j
+            if v < metrics[MT_EXT_MIN + k]:
+                metrics[MT_EXT_MIN + k] = v
+            if v > metrics[MT_EXT_MAX + k]:
+                metrics[MT_EXT_MAX + k] = v
+
+
+def estimate_ranges(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) of each estimate over the run, (3, N_EXT) each (zeros from a
+    metrics vector without them)."""
+    if m.shape[0] < N_MT:
+        return np.zeros((3, N_EXT)), np.zeros((3, N_EXT))
+    lo = m[MT_EXT_MIN : MT_EXT_MIN + 3 * N_EXT].reshape(3, N_EXT).copy()
+    hi = m[MT_EXT_MAX : MT_EXT_MAX + 3 * N_EXT].reshape(3, N_EXT).copy()
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class AxisMetrics:
     """The norms of one axis (names as in tables.json)."""
@@ -165,6 +205,11 @@ class RunMetrics:
     diverged: bool
     t_end_s: float
     sample_period_s: float
+    # The extended law's estimates: lowest and highest over the run, per axis a tuple in
+    # layout.EXT_ESTIMATES' order (tuples: RunMetrics compare with ==); None where the
+    # source did not track them.
+    estimates_min: tuple[tuple[float, ...], ...] | None = None
+    estimates_max: tuple[tuple[float, ...], ...] | None = None
 
 
 def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: float) -> RunMetrics:
@@ -190,6 +235,7 @@ def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: f
             theta_ideal=float(theta_ideal[i]),
             **truth,
         )
+    lo, hi = (_nested(r) for r in estimate_ranges(m)) if m.shape[0] >= N_MT else (None, None)
     return RunMetrics(
         axes=axes,
         altitude_e_rms=math.sqrt(m[MT_ALT_SUM_E2] / n),
@@ -197,7 +243,13 @@ def metrics_from_vector(m: np.ndarray, theta_ideal: np.ndarray, sample_period: f
         diverged=bool(m[MT_DIVERGED]),
         t_end_s=float(m[MT_T_END]),
         sample_period_s=sample_period,
+        estimates_min=lo,
+        estimates_max=hi,
     )
+
+
+def _nested(a: np.ndarray) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(float(v) for v in row) for row in a)
 
 
 def _truth_norms(m: np.ndarray, i: int, nt: float, sample_period: float) -> dict[str, float]:

@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from quadmrac_offboard.common.jit import hot
+from quadmrac_offboard.control.extended_law import extended_axis_step
 from quadmrac_offboard.control.laws import (
     LAW_PROJECTION,
     clip_to_ball,
@@ -87,6 +88,7 @@ from quadmrac_offboard.control.layout import (
     P_PB0,
     P_PB1,
     P_SIGMA,
+    P_STRUCT,
     P_THETA_MAX,
     P_U_MAX,
     P_U_MIN,
@@ -174,7 +176,10 @@ def axis_step(
     """One axis of (28)-(33): returns u and updates Θ̂ and xm of ``axis`` in ``state``.
 
     ``axp`` is the whole (3, N_AXP) matrix: a row view per call would cost reference
-    counting in the hot loop."""
+    counting in the hot loop. An axis configured with the extended structure runs
+    control/extended_law.py instead (the paper's path below is untouched by it)."""
+    if axp[axis, P_STRUCT] != 0.0:
+        return extended_axis_step(axp, state, axis, x0, x1, r, phi, dt, adapt, diag)
     ix = S_XM + 2 * axis
     it = S_THETA + axis
     xm0 = state[ix]

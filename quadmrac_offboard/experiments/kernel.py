@@ -30,6 +30,7 @@ from quadmrac_offboard.control.scoring import (
     MT_Z_FINAL,
     accumulate_sample,
     accumulate_truth,
+    track_extended,
     track_theta_peak,
 )
 from quadmrac_offboard.control.step import control_step_into, reset_state
@@ -116,6 +117,7 @@ def run_kernel(
                 cmd[c] = r4[c]
             control_step_into(axp, alt, state, meas, cmd, ctrl_dt, u, diag)
             track_theta_peak(metrics, diag)
+            track_extended(metrics, state)
         if k % metric_every == 0:
             accumulate_sample(metrics, diag, theta_ideal, r4[R_Z] - x[X_Z], k >= sup_start)
             if truth_on:

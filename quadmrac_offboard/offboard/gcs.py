@@ -19,12 +19,29 @@ and σ-mod's leakage -Γσ Θ̂ is unstable there once Γσh > 2 (found by setti
 and is not checked. With ``mrac.leakage = "implicit"`` (demo.toml) the leakage step is
 stable for any Γσh and the rule is not applied.
 
+With an axis on the extended law (``mrac.structure``, docs/extended_mrac.md) its adaptation
+gains are parameters too (axis suffix R, P or Y):
+
+| name | type | range | meaning |
+|---|---|---|---|
+| MRAC_XKA_R | REAL32 | 0-1e6 | gain of ΔKx0 (angle feedback) |
+| MRAC_XKV_R | REAL32 | 0-1e6 | gain of ΔKx1 (rate feedback) |
+| MRAC_XKF_R | REAL32 | 0-1e6 | gain of ΔKr (feedforward) |
+| MRAC_XBD_R | REAL32 | 0-1e6 | gain of the bias d̂ |
+
+and the explicit-leakage rule covers them: with the sigma law, every gain of Θ̂ and of the
+extended estimates must keep Γσh ≤ 1.
+
 Diagnostics, at ``offboard.diagnostics_hz`` of vehicle time while flying:
 NAMED_VALUE_FLOAT ``e_roll``/``e_pitch``/``e_yaw`` (angle error to the reference model,
 rad), ``th_roll``/``th_pitch``/``th_yaw`` (Θ̂) and ``enc1_roll``/``enc1_pitch``/
 ``enc1_yaw`` (‖e‖ / c1: above 1 the error is outside Theorem 1's ultimate bound), and one
 DEBUG_FLOAT_ARRAY (array_id 1, name ``MRAC``) with e, ‖e‖, Θ̂, c1 and ‖e‖/c1 per axis in
-that order (15 floats).
+that order (15 floats). With an extended axis, also NAMED_VALUE_FLOAT ``kx_<axis>``,
+``kv_<axis>``, ``kr_<axis>`` and ``d_<axis>`` (the gains flown K̂x0, K̂x1, K̂r and the bias
+d̂ of each extended axis) and a DEBUG_FLOAT_ARRAY (array_id 2, name ``MRACX``) with K̂x0,
+K̂x1, K̂r, Θ̂, d̂ per axis (15 floats; an axis on the paper's law has its fixed gains and
+d̂ = 0 there).
 """
 
 from __future__ import annotations
@@ -42,6 +59,10 @@ from quadmrac_offboard.control.layout import (
     D_ENORM,
     D_THETA,
     N_DA,
+    P_G_BIAS,
+    P_G_KR,
+    P_G_KX0,
+    P_G_KX1,
     P_LEAK_IMPLICIT,
 )
 
@@ -49,6 +70,23 @@ PARAM_MSGS = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
 MAV_TYPE_GCS = 6
 GAMMA_NAMES = ("MRAC_GAMMA_R", "MRAC_GAMMA_P", "MRAC_GAMMA_Y")
 DEBUG_ARRAY_ID = 1
+# The extended law's gains: (parameter stem, doc) in the order of set_extended_gamma.
+EXT_GAMMA_STEMS = (
+    ("MRAC_XKA_", "extended: gain of dKx0 (angle)"),
+    ("MRAC_XKV_", "extended: gain of dKx1 (rate)"),
+    ("MRAC_XKF_", "extended: gain of dKr (feedforward)"),
+    ("MRAC_XBD_", "extended: gain of the bias"),
+)
+AXIS_SUFFIX = ("R", "P", "Y")
+EXT_DEBUG_ARRAY_ID = 2
+EXT_NAMES = ("kx_", "kv_", "kr_", "d_")  # NAMED_VALUE_FLOAT prefixes: K̂x0, K̂x1, K̂r, d̂
+
+
+def ext_gamma_names(axis: int) -> tuple[str, str, str, str]:
+    """The four extended-gain parameter names of an axis."""
+    sfx = AXIS_SUFFIX[axis]
+    a, b, c, d = (stem + sfx for stem, _ in EXT_GAMMA_STEMS)
+    return a, b, c, d
 
 
 class GcsLink:
@@ -86,6 +124,14 @@ class GcsLink:
         t.add("MRAC_SIGMA", REAL32, sigma, 0.0, 10.0, "sigma of sigma-mod and e-mod")
         for name, g in zip(GAMMA_NAMES, gamma, strict=True):
             t.add(name, REAL32, g, 0.0, 1e6, "adaptation gain")
+        # The extended axes' gains, only where an axis has the extended law (a paper-law
+        # flight serves the same five parameters as before).
+        self.extended = ctrl.extended_axes
+        for i in range(3):
+            if self.extended[i]:
+                cols = (P_G_KX0, P_G_KX1, P_G_KR, P_G_BIAS)
+                for name, (_, doc), col in zip(ext_gamma_names(i), EXT_GAMMA_STEMS, cols, strict=True):
+                    t.add(name, REAL32, float(ctrl.axp[i, col]), 0.0, 1e6, doc)
         self.table = t
         self.server = ParamServer(t, mav)
 
@@ -95,7 +141,9 @@ class GcsLink:
         v[name] = value
         if LAW_NAMES.get(int(v["MRAC_LAW"])) != "sigma" or self.ctrl.axp[0, P_LEAK_IMPLICIT]:
             return None
-        g = max(v[n] for n in GAMMA_NAMES)
+        gains = [n for n in GAMMA_NAMES]
+        gains += [n for i in range(3) if self.extended[i] for n in ext_gamma_names(i)]
+        g = max(v[n] for n in gains)
         stiff = g * v["MRAC_SIGMA"] * max(self.period_s, self.h_s)
         if stiff > 1.0:
             return f"{name}: sigma-mod G*s*h = {stiff:.3g} > 1 (unstable)"
@@ -108,6 +156,10 @@ class GcsLink:
             sigma=t.value("MRAC_SIGMA"),
             gamma=(t.value(GAMMA_NAMES[0]), t.value(GAMMA_NAMES[1]), t.value(GAMMA_NAMES[2])),
         )
+        for i in range(3):
+            if self.extended[i]:
+                a, b, c, d = (t.value(n) for n in ext_gamma_names(i))
+                self.ctrl.set_extended_gamma(i, (a, b, c, d))
         self.changes.append((name, value))
 
     def handle(self, kind: str, m: Any) -> ParamReply:
@@ -166,6 +218,26 @@ class GcsLink:
                 out.append(self.mav.named_value_float_encode(t_ms, (prefix + ax).encode(), _f(v)))
         data = [_f(v) for v in (*e, *en, *th, *c1, *ratio)] + [0.0] * (58 - 15)
         out.append(self.mav.debug_float_array_encode(t_ms * 1000, b"MRAC", DEBUG_ARRAY_ID, data))
+        if any(self.extended):
+            out += self._extended_diagnostics(t_ms)
+        return out
+
+    def _extended_diagnostics(self, t_ms: int) -> list[Any]:
+        """The extended law's estimates: K̂x0, K̂x1, K̂r, d̂ by name per extended axis, and
+        all five of every axis in one array."""
+        g = self.ctrl.extended_gains()
+        out = []
+        for i, ax in enumerate(AXES):
+            if not self.extended[i]:
+                continue
+            for prefix, v in zip(EXT_NAMES, (g[i, 0], g[i, 1], g[i, 2], g[i, 4]), strict=True):
+                out.append(
+                    self.mav.named_value_float_encode(t_ms, (prefix + ax).encode(), _f(float(v)))
+                )
+        data = [_f(float(v)) for v in g.reshape(-1)] + [0.0] * (58 - g.size)
+        out.append(
+            self.mav.debug_float_array_encode(t_ms * 1000, b"MRACX", EXT_DEBUG_ARRAY_ID, data)
+        )
         return out
 
 
