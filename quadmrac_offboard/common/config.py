@@ -124,9 +124,8 @@ class ExtendedLawConfig:
     def validate(self, path: str) -> None:
         lo, hi = self.lambda_range
         if not lo <= 1.0 <= hi:
-            raise ConfigError(
-                path, "mrac.extended.lambda_range", f"must bracket 1 (the nominal Λ), got {lo}, {hi}"
-            )
+            why = f"must bracket 1 (the nominal Λ), got {lo}, {hi}"
+            raise ConfigError(path, "mrac.extended.lambda_range", why)
 
 
 @dataclass(frozen=True)

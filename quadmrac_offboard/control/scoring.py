@@ -20,11 +20,6 @@ import numpy as np
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.control.layout import (
     AXES,
-    EX_BIAS,
-    N_EXT,
-    N_EXT_STATE,
-    S_EXT,
-    S_THETA,
     D_ENORM,
     D_EPB,
     D_MU,
@@ -34,7 +29,12 @@ from quadmrac_offboard.control.layout import (
     D_UNOM,
     D_XM0,
     D_XM1,
+    EX_BIAS,
     N_DA,
+    N_EXT,
+    N_EXT_STATE,
+    S_EXT,
+    S_THETA,
 )
 
 # Metrics vector.

@@ -130,7 +130,8 @@ class GcsLink:
         for i in range(3):
             if self.extended[i]:
                 cols = (P_G_KX0, P_G_KX1, P_G_KR, P_G_BIAS)
-                for name, (_, doc), col in zip(ext_gamma_names(i), EXT_GAMMA_STEMS, cols, strict=True):
+                names = ext_gamma_names(i)
+                for name, (_, doc), col in zip(names, EXT_GAMMA_STEMS, cols, strict=True):
                     t.add(name, REAL32, float(ctrl.axp[i, col]), 0.0, 1e6, doc)
         self.table = t
         self.server = ParamServer(t, mav)
