@@ -58,7 +58,8 @@ def flights(seeds: tuple[int, ...], noise: bool) -> list[dict[str, Any]]:
             rows.append(row)
             print(
                 f"{case:18s} {law:9s} noise={noise!s:5s} "
-                f"angle {row['true_angle_rms_max_median']:.4f} ‖e‖ {row['true_e_rms_max_median']:.4f} inside={row['inside_bounds']}",
+                f"angle {row['true_angle_rms_max_median']:.4f} "
+                f"‖e‖ {row['true_e_rms_max_median']:.4f} inside={row['inside_bounds']}",
                 flush=True,
             )
     return rows
