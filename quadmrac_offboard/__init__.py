@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import quadmrac_offboard.common.numba_cache  # noqa: F401  (before numba: the kernels' cache)
+
 __version__ = "0.2.0"
 _API = (
     "TRACE_COLUMNS",

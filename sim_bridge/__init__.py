@@ -2,3 +2,5 @@
 
 Never imports ``quadmrac_offboard.control``: the plant knows nothing of the controller.
 """
+
+import quadmrac_offboard.common.numba_cache  # noqa: F401  (before numba: the kernels' cache)
