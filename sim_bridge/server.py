@@ -7,7 +7,15 @@ a real-time clock or a lockstep clock.
 - lockstep: one control period per setpoint received, as fast as the loop allows. With
   nobody sending setpoints the vehicle still advances one period every
   ``vehicle.lockstep_idle_s`` of wall time (so heartbeats keep a plain ground station
-  connected); before any client has spoken, the boot heartbeat is repeated each second.
+  connected); before any client has spoken, the boot heartbeat is repeated each second,
+  and while the vehicle waits for setpoints a heartbeat still goes out each wall second
+  (so a second client that joins an idle lockstep vehicle sees it).
+
+Input is drained (every queued datagram, up to DRAIN_MAX per wake-up) and gated: the
+offboard partner gets a socket of its own (connected, sharing the port: the kernel keeps
+its stream apart from everyone else's), anyone else a per-source budget past which their
+datagrams are dropped unread, and under a flood the shared socket is paused. Who receives
+what is sim_bridge/link_peers.py's (the partner, subscribers, replies within a budget).
 """
 
 from __future__ import annotations
@@ -25,16 +33,20 @@ from typing import Any
 from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.fault_profile import FaultProfile
+from quadmrac_offboard.common.source_gate import SourceGate
 from quadmrac_offboard.common.tlog import AnchoredClock, TlogWriter
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
+from sim_bridge.link_peers import LinkPeers
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
 from sim_bridge.vehicle_faults import VehicleFaults
 
 # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
 SETPOINT_IDS = (82, 139, 84, 86)
 GCS_BIND = ("0.0.0.0", 18570)  # PX4 SITL's GCS link binds 18570 and sends to 14550
-PEER_EXPIRY_S = 10.0
+DRAIN_MAX = 256  # datagrams read per wake-up beyond the first (bounded work per wake-up)
+MAX_PEERS_LISTED = 64  # addresses named in the report (a port scan is counted by the gates)
+FLOOD_PAUSE_S = 0.05  # the shared socket unread this long when its total budget is spent
 LOCKSTEP_BUSY_POLL_S = 0.002  # lockstep: poll this long for the next setpoint (udp.py)
 # sim --truth: the true state at each ATTITUDE instant of a flight (SI units, z up)
 TRUTH_COLUMNS = ("time_boot_ms", "phi", "phi_d", "theta", "theta_d", "psi", "psi_d", "z", "z_d")
@@ -151,7 +163,14 @@ class SimServer:
         self.gcs = gcs
         self.gcs_bind = gcs_bind
         self.gcs_endpoint = UdpEndpoint() if gcs is not None else None
-        self.gcs_peers: dict[Addr, float] = {}
+        self.onboard_peers = LinkPeers(remote)
+        self.gcs_peers = LinkPeers(gcs)
+        self.gate = SourceGate()
+        self.gcs_gate = SourceGate()
+        self.partner_ep: UdpEndpoint | None = None
+        self.partner_socket_error: str | None = None
+        # Replies to sources that get no telemetry: (link, address, messages).
+        self._direct: list[tuple[int, Addr, list[Any]]] = []
         self.clock = clock
         # lockstep: stamped on the simulated clock (wall time at start + time since boot),
         # so tlog tools show the flight's duration; the wall time goes in the report
@@ -165,7 +184,7 @@ class SimServer:
         self.tick_steps = steps_of(tick_s, self.plant.dt)
         self.endpoint = UdpEndpoint()
         self.stats = ServerStats()
-        self.peers: dict[Addr, float] = {}
+        self._running = False  # run() is serving (a partner socket can be opened)
         self.heard_client = False
         self._last_advance = time.monotonic()
         self._done = asyncio.Event()
@@ -174,10 +193,44 @@ class SimServer:
 
     # ------------------------------------------------------------------ wire
     def _on_datagram(self, data: bytes, addr: Addr) -> None:
+        """The offboard link's shared socket: the partner until its own socket is open,
+        and everyone else, within their budgets."""
+        if addr == self.onboard_peers.partner or self._admit(self.gate, self.endpoint, addr):
+            self._receive(data, addr, LINK_ONBOARD)
+
+    def _on_partner_datagram(self, data: bytes, addr: Addr) -> None:
         self._receive(data, addr, LINK_ONBOARD)
 
     def _on_gcs_datagram(self, data: bytes, addr: Addr) -> None:
-        self._receive(data, addr, LINK_GCS)
+        assert self.gcs_endpoint is not None
+        if addr == self.gcs_peers.partner or self._admit(self.gcs_gate, self.gcs_endpoint, addr):
+            self._receive(data, addr, LINK_GCS)
+
+    @staticmethod
+    def _admit(gate: SourceGate, ep: UdpEndpoint, addr: Addr) -> bool:
+        verdict = gate.admit(addr, time.monotonic())
+        if verdict == "pause":
+            ep.pause(FLOOD_PAUSE_S)
+        return verdict == "ok"
+
+    async def _open_partner_socket(self, addr: Addr) -> None:
+        ep = UdpEndpoint()
+        try:
+            await ep.open(
+                self.endpoint.local, self._on_partner_datagram, share_port=True, connect=addr
+            )
+        except OSError as exc:  # the shared socket still serves it
+            self.partner_socket_error = str(exc)
+            return
+        ep.set_drain(DRAIN_MAX)
+        if self.clock == "lockstep":
+            ep.set_busy_poll(LOCKSTEP_BUSY_POLL_S)
+        if self.onboard_peers.partner != addr:  # replaced meanwhile
+            ep.close()
+            return
+        if self.partner_ep is not None:
+            self.partner_ep.close()
+        self.partner_ep = ep
 
     def _receive(self, data: bytes, addr: Addr, link: int) -> None:
         now = time.monotonic()
@@ -186,22 +239,37 @@ class SimServer:
         # records it); the ground-station link repeats the same telemetry at other rates.
         if self.tlog is not None and link == LINK_ONBOARD:
             self.tlog.write_datagram(data)
-        self.stats.peers.add(addr)
-        (self.peers if link == LINK_ONBOARD else self.gcs_peers)[addr] = now
+        codec = self.codec if link == LINK_ONBOARD else self.gcs_codec
+        frames = codec.feed(data)
+        if not frames:
+            return  # junk: it does not count as a client
+        if len(self.stats.peers) < MAX_PEERS_LISTED:
+            self.stats.peers.add(addr)
+        peers = self.onboard_peers if link == LINK_ONBOARD else self.gcs_peers
+        if peers.heard(addr, frames, now) and link == LINK_ONBOARD and self._running:
+            if self.partner_ep is not None:
+                self.partner_ep.close()
+                self.partner_ep = None
+            asyncio.get_running_loop().create_task(self._open_partner_socket(addr))
         if not self.heard_client:
             self.heard_client = True
             self.ap.outbox[:0] = self._held
             self._held = []
             self.flush()
         stepped = False
-        codec = self.codec if link == LINK_ONBOARD else self.gcs_codec
-        for f in codec.feed(data):
+        box = self.ap.outbox if link == LINK_ONBOARD else self.ap.gcs_outbox
+        direct = not peers.is_target(addr, now)
+        for f in frames:
             self.stats.rx_frames += 1
             if f.sysid == self.ap.sysid and f.compid == self.ap.compid:
                 self.ap.rejects["frame with our own ids"] += 1
                 continue
             before = self.ap.offboard_sp.t_s
+            n0 = len(box)
             self.ap.handle(f, link)
+            if direct and len(box) > n0:  # what it answers goes to the asker alone
+                self._direct.append((link, addr, box[n0:]))
+                del box[n0:]
             if (
                 self.clock == "lockstep"
                 and f.msgid in SETPOINT_IDS
@@ -213,66 +281,68 @@ class SimServer:
         if not stepped:
             self.flush()
 
-    @staticmethod
-    def _partners(peers: dict[Addr, float], remote: Addr | None) -> list[Addr]:
-        """The link's remote plus every address heard on it in the last PEER_EXPIRY_S."""
-        now = time.monotonic()
-        for a, seen in list(peers.items()):
-            if now - seen > PEER_EXPIRY_S and a != remote:
-                del peers[a]
-        out = list(peers)
-        if remote is not None and remote not in peers:
-            out.append(remote)
-        return out
-
-    def _targets(self) -> list[Addr]:
-        return self._partners(self.peers, self.remote)
-
     def flush(self) -> None:
         """Pack everything the autopilot queued and send it to every partner, several frames
         to a datagram as PX4 does (it fills a network buffer per loop): one system call and
         one wake-up of the client per instant instead of one per message."""
         self._send_batches(self._pack_batches())
 
-    def _pack_batches(self) -> list[tuple[int, bytes, list[bytes]]]:
-        """The autopilot's queues packed: (link, datagram, its frames) up to DATAGRAM_MAX
-        bytes each. With the MAVLink signal failed (INJECT_FAILURE) nothing leaves."""
-        out: list[tuple[int, bytes, list[bytes]]] = []
+    def _pack_batches(self) -> list[tuple[int, Addr | None, bytes, list[bytes]]]:
+        """The autopilot's queues packed: (link, destination, datagram, its frames) up to
+        DATAGRAM_MAX bytes each; destination None is the link's telemetry targets, an
+        address a reply to a source that gets no telemetry. With the MAVLink signal failed
+        (INJECT_FAILURE) nothing leaves."""
+        out: list[tuple[int, Addr | None, bytes, list[bytes]]] = []
+        silent = self.ap.injected.mavlink_off
+        direct, self._direct = self._direct, []
         if self.ap.outbox:
             msgs, self.ap.outbox = self.ap.outbox, []
-            if not self.ap.injected.mavlink_off:
+            if not silent:
                 raws = [self.codec.pack(m) for m in msgs]
                 self.stats.tx_frames += len(raws)
-                out += [(LINK_ONBOARD, d, fr) for d, fr in batch_frames(raws)]
+                out += [(LINK_ONBOARD, None, d, fr) for d, fr in batch_frames(raws)]
         if self.ap.gcs_outbox:
             msgs, self.ap.gcs_outbox = self.ap.gcs_outbox, []
-            if not self.ap.injected.mavlink_off and self.gcs_endpoint is not None:
+            if not silent and self.gcs_endpoint is not None:
                 raws = [self.gcs_codec.pack(m) for m in msgs]
                 self.stats.tx_frames += len(raws)
-                out += [(LINK_GCS, d, fr) for d, fr in batch_frames(raws)]
+                out += [(LINK_GCS, None, d, fr) for d, fr in batch_frames(raws)]
+        for link, addr, msgs in direct:
+            if silent or (link == LINK_GCS and self.gcs_endpoint is None):
+                continue
+            codec = self.codec if link == LINK_ONBOARD else self.gcs_codec
+            raws = [codec.pack(m) for m in msgs]
+            self.stats.tx_frames += len(raws)
+            out += [(link, addr, d, fr) for d, fr in batch_frames(raws)]
         return out
 
-    def _send_batches(self, batches: list[tuple[int, bytes, list[bytes]]]) -> None:
+    def _send_batches(self, batches: list[tuple[int, Addr | None, bytes, list[bytes]]]) -> None:
         if not batches:
             return
-        targets = self._targets()
-        gcs_targets = self._partners(self.gcs_peers, self.gcs) if self.gcs_endpoint else []
-        for link, data, frames in batches:
+        now = time.monotonic()
+        targets = self.onboard_peers.targets(now)
+        gcs_targets = self.gcs_peers.targets(now) if self.gcs_endpoint is not None else []
+        for link, dest, data, frames in batches:
+            peers = self.onboard_peers if link == LINK_ONBOARD else self.gcs_peers
+            if dest is not None and not peers.reply_allowed(dest, len(data), now):
+                continue
+            self.stats.tx_datagrams += 1
             if link == LINK_ONBOARD:
-                self._send(data, targets)
+                for a in [dest] if dest is not None else targets:
+                    self._send_onboard(data, a)
             else:
                 assert self.gcs_endpoint is not None
-                self.stats.tx_datagrams += 1
-                for a in gcs_targets:
+                for a in [dest] if dest is not None else gcs_targets:
                     self.gcs_endpoint.send(data, a)
             if self.tlog is not None and link == LINK_ONBOARD:
                 for raw in frames:
                     self.tlog.write(raw)
 
-    def _send(self, data: bytes, targets: list[Addr]) -> None:
-        self.stats.tx_datagrams += 1
-        for a in targets:
-            self.endpoint.send(data, a)
+    def _send_onboard(self, data: bytes, addr: Addr) -> None:
+        if self.partner_ep is not None and addr == self.onboard_peers.partner:
+            self.partner_ep.send(data, None)  # its own socket: the same local port
+        else:
+            self.endpoint.send(data, addr)
 
     def _step(self, n: int) -> None:
         """Physics forward n steps (telemetry queued, not sent)."""
@@ -332,6 +402,7 @@ class SimServer:
     async def _lockstep_idle(self) -> None:
         idle = self.cfg.vehicle.lockstep_idle_s
         last_hb = time.monotonic()
+        sim_at_hb = self.ap.now
         while not self._done.is_set():
             await asyncio.sleep(min(0.05, idle / 4))
             now = time.monotonic()
@@ -344,16 +415,26 @@ class SimServer:
             if now - self._last_advance >= idle:
                 self.stats.idle_advances += 1
                 self._advance(self.period_steps)
+            # Waiting for setpoints, simulated time all but stops: when less than a second
+            # of it passed in a wall second, a heartbeat anyway, so a client that joins now
+            # (or a ground station) sees a vehicle.
+            if now - last_hb >= 1.0:
+                if self.ap.now - sim_at_hb < 1.0:
+                    self._boot_heartbeat()
+                    self.flush()
+                last_hb, sim_at_hb = now, self.ap.now
 
     async def open(self) -> None:
         """Bind the socket (an OSError if the address is taken); run() does it if needed."""
         if self.endpoint.transport is None:
-            await self.endpoint.open(self.bind, self._on_datagram)
+            await self.endpoint.open(self.bind, self._on_datagram, share_port=True)
+            self.endpoint.set_drain(DRAIN_MAX)
         if self.gcs_endpoint is not None and self.gcs_endpoint.transport is None:
             try:
                 await self.gcs_endpoint.open(self.gcs_bind, self._on_gcs_datagram)
             except OSError:  # another simulator holds 18570: any free port, as PX4 + N
                 await self.gcs_endpoint.open((self.gcs_bind[0], 0), self._on_gcs_datagram)
+            self.gcs_endpoint.set_drain(DRAIN_MAX)
 
     async def run(self) -> dict[str, Any]:
         # Everything built so far (modules, compiled kernels, the plant) lives for the whole
@@ -370,17 +451,26 @@ class SimServer:
             self._boot_heartbeat()
         self.flush()  # the boot heartbeat (and, in real time, the first telemetry)
         self._last_advance = time.monotonic()
+        self._running = True
         task = asyncio.create_task(
             self._realtime() if self.clock == "realtime" else self._lockstep_idle()
         )
+        done = asyncio.create_task(self._done.wait())
         try:
-            await self._done.wait()
+            # The clock task ending on its own is an error, not a silent vehicle.
+            await asyncio.wait({task, done}, return_when=asyncio.FIRST_COMPLETED)
+            if task.done() and not task.cancelled() and task.exception() is not None:
+                raise RuntimeError(f"the vehicle's clock stopped: {task.exception()!r}")
         finally:
+            self._running = False
+            done.cancel()
             task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
+            with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
             self.flush()
             self.endpoint.close()
+            if self.partner_ep is not None:
+                self.partner_ep.close()
             if self.gcs_endpoint is not None:
                 self.gcs_endpoint.close()
             if self.tlog is not None:
@@ -414,6 +504,7 @@ class SimServer:
 
     def report(self) -> dict[str, Any]:
         ap = self.ap
+        now = time.monotonic()
         rejects: Counter[str] = Counter(self.codec.rejects)
         rejects.update(ap.rejects)
         return {
@@ -440,4 +531,23 @@ class SimServer:
             "mode": ap.mode_name,
             "tlog": self.tlog.describe() if self.tlog is not None else None,
             "gcs": None if self.gcs_local is None else f"{self.gcs_local[0]}:{self.gcs_local[1]}",
+            "links": {
+                "onboard": {
+                    **self.onboard_peers.describe(now),
+                    "own_socket": self.partner_ep is not None,
+                    "own_socket_error": self.partner_socket_error,
+                    "others": self.gate.stats(),
+                    "drained": self._drained(self.endpoint) + self._drained(self.partner_ep),
+                },
+                "gcs": {
+                    **self.gcs_peers.describe(now),
+                    "others": self.gcs_gate.stats(),
+                    "drained": self._drained(self.gcs_endpoint),
+                },
+            },
+            "clamped": dict(self.codec.clamped + self.gcs_codec.clamped),
         }
+
+    @staticmethod
+    def _drained(ep: UdpEndpoint | None) -> int:
+        return ep.protocol.drained if ep is not None and ep.protocol is not None else 0

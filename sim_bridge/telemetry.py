@@ -249,11 +249,15 @@ def altitude_msg(mav: Any, t_us: int, m: np.ndarray, home_alt: float) -> Any:
     return mav.altitude_encode(t_us, home_alt + z, home_alt + z, z, z, float("nan"), z)
 
 
-def highres_imu(mav: Any, t_us: int, m: np.ndarray, thrust_n: float, mass: float) -> Any:
+def highres_imu(
+    mav: Any, t_us: int, m: np.ndarray, thrust_n: float, mass: float, home_alt: float = 0.0
+) -> Any:
     p, q, r = body_rates(m)
     az = -thrust_n / mass  # specific force along body z (NED): what an accelerometer reads
-    alt = float(m[6])
-    press = 1013.25 * (1 - 2.25577e-5 * alt) ** 5.25588
+    alt = home_alt + float(m[6])  # AMSL, as a barometer sees it
+    # The ISA troposphere's pressure (hPa), no lower than zero: the formula's base turns
+    # negative at 44.3 km, where a real number to a fractional power is complex.
+    press = 1013.25 * max(0.0, 1 - 2.25577e-5 * alt) ** 5.25588
     return mav.highres_imu_encode(
         t_us, 0.0, 0.0, az, p, q, r, 0.21, 0.0, 0.42, press, 0.0, alt, 25.0, 0x1FFF, 0
     )

@@ -104,7 +104,8 @@ class Reports:
                 self.ap.t_us(),
                 meas,
                 self.ap.plant.thrust_n(),
-                self.ap.cfg.plant.mass_kg,
+                self.ap.params.value("SIM_MASS"),  # the plant's mass as set now
+                home_alt,
             )
         if mid == tm.GPS_RAW_INT:
             x = self.ap.plant.truth()  # a GPS measures where the vehicle is, not the estimate

@@ -75,14 +75,26 @@ def test_frames_in_the_vehicles_name_from_elsewhere_change_nothing(tmp_path: Pat
     assert rep["failsafes"] == []
 
 
-def _flood(port: int, rate_hz: float, stop: threading.Event, sent: list[int]) -> None:
+def _flood(
+    port: int, rate_hz: float, stop: threading.Event, sent: list[int], kinds: str = "junk"
+) -> None:
+    """From one port: junk, or junk, HEARTBEATs and COMMAND_LONGs (a disarm) in turn."""
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    junk = b"\x13\x37" * 16
+    c = MavCodec(77, 1)
+    data = [b"\x13\x37" * 16]
+    if kinds == "mixed":
+        data += [
+            c.pack(c.mav.heartbeat_encode(6, 8, 0, 0, 4)),
+            c.pack(c.mav.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0)),
+        ]
     batch = max(1, int(rate_hz / 1000))
     t_next = time.perf_counter()
+    k = 0
     while not stop.is_set():
         for _ in range(batch):
-            s.sendto(junk, ("127.0.0.1", port))
+            with contextlib.suppress(BlockingIOError):
+                s.sendto(data[k % len(data)], ("127.0.0.1", port))
+            k += 1
         sent[0] += batch
         t_next += 0.001
         d = t_next - time.perf_counter()
@@ -92,13 +104,20 @@ def _flood(port: int, rate_hz: float, stop: threading.Event, sent: list[int]) ->
 
 
 @pytest.mark.slow
-def test_a_flood_on_the_controllers_port_costs_the_flight_nothing(tmp_path: Path) -> None:
-    def flight(rate_hz: float, where: Path) -> tuple[dict[str, Any], int]:
+@pytest.mark.parametrize("target", ["controller", "vehicle"])
+def test_a_flood_costs_the_flight_nothing(tmp_path: Path, target: str) -> None:
+    """20k datagrams/s from one port at the controller's or at the vehicle's port (on the
+    vehicle: junk, HEARTBEATs and disarm COMMAND_LONGs): the flight keeps its samples and
+    its tracking, and the flood is counted and shed."""
+
+    def flight(rate_hz: float, where: Path) -> tuple[dict[str, Any], dict[str, Any], int]:
         where.mkdir()
         sim = SimProcess(where, "--config", "fault_suite")
         fly = _fly(where, sim.client_port, 10.0)
         stop, sent = threading.Event(), [0]
-        th = threading.Thread(target=_flood, args=(sim.client_port, rate_hz, stop, sent))
+        port = sim.client_port if target == "controller" else sim.port
+        kinds = "junk" if target == "controller" else "mixed"
+        th = threading.Thread(target=_flood, args=(port, rate_hz, stop, sent, kinds))
         try:
             if rate_hz:
                 sim.wait_flying()
@@ -109,15 +128,23 @@ def test_a_flood_on_the_controllers_port_costs_the_flight_nothing(tmp_path: Path
             if rate_hz:
                 th.join(timeout=5)
             fly.kill()
-            sim.stop()
+            rep = sim.stop()
         assert fly.returncode == 0, err
-        return json.loads((where / "s.json").read_text()), sent[0]
+        return json.loads((where / "s.json").read_text()), rep, sent[0]
 
-    calm, _ = flight(0.0, tmp_path / "calm")
-    flooded, n = flight(20_000.0, tmp_path / "flood")
+    calm, _, _ = flight(0.0, tmp_path / "calm")
+    flooded, rep, n = flight(20_000.0, tmp_path / "flood")
     assert n > 50_000  # the flood ran (about 7 s at up to 20k/s from one Python thread)
     assert flooded["error"] is None and flooded["samples"] >= 0.98 * calm["samples"]
-    others = flooded["link"]["others"]
-    assert others["shed"] + others["flood_shed"] > 0 or flooded["link"]["rejected"]
+    if target == "controller":
+        others = flooded["link"]["others"]
+        assert others["shed"] + others["flood_shed"] > 0 or flooded["link"]["rejected"]
+    else:
+        others = rep["links"]["onboard"]["others"]
+        assert others["shed"] + others["flood_shed"] > 0
+        assert rep["links"]["onboard"]["own_socket"]
+        assert (
+            rep["flights"] == 1 and not [e for e in rep["events"] if e["kind"] == "disarmed"][:-1]
+        )
     for ax in ("roll", "pitch", "yaw"):
         assert flooded["axes"][ax]["e_rms"] < 1.5 * calm["axes"][ax]["e_rms"] + 0.002, ax

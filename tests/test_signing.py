@@ -122,3 +122,51 @@ def test_signed_vehicle_over_udp(signed_sim: SimProcess) -> None:
     assert rep["rejected"].get("unsigned frame", 0) >= 1
     assert rep["rejected"].get("bad signature", 0) == 1
     assert [e["kind"] for e in rep["events"]] == ["armed"]
+
+
+@pytest.mark.slow
+def test_a_ten_minute_signed_flight_with_the_controller_started_late(tmp_path: Path) -> None:
+    """Signing that lasts: the vehicle up for 75 s (wall) before the controller starts, then
+    a 10-minute flight (simulated, in lockstep: about a minute of wall time), both sides
+    signing with the wall clock and refusing anything unsigned; the key from a file for the
+    vehicle and from QUADMRAC_SIGNING_KEY for the controller. A signing clock that lagged
+    the wall (the old vehicle's: 0.99 s per second) fails the late start; one that followed
+    simulated time runs 9 minutes into the future by the end: both are refused."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    key_file = tmp_path / "key"
+    key_file.write_text("quadmrac test passphrase\n")
+    sim = SimProcess(
+        tmp_path,
+        "--clock",
+        "lockstep",
+        "--signing-key-file",
+        str(key_file),
+        "--require-signing",
+        "--gcs",
+        "none",
+    )
+    try:
+        time.sleep(75.0)
+        env = {**os.environ, "QUADMRAC_SIGNING_KEY": "quadmrac test passphrase"}
+        fly = subprocess.run(
+            [sys.executable, "-m", "quadmrac_offboard.cli", "fly", "--require-signing"]
+            + ["--connect", f"udpin:127.0.0.1:{sim.client_port}", "--duration", "600"]
+            + ["--summary", str(tmp_path / "s.json"), "-q"],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=900,
+        )
+    finally:
+        rep = sim.stop()
+    assert fly.returncode == 0, fly.stderr
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["error"] is None and s["duration_s"] >= 599.0
+    signing = ("signature", "unsigned")
+    assert not [k for k in s["link"]["rejected"] if any(w in k for w in signing)], s["link"]
+    assert not [k for k in rep["rejected"] if any(w in k for w in signing)], rep["rejected"]
+    assert "key" not in fly.stderr.lower() or "passphrase" not in fly.stderr

@@ -13,6 +13,7 @@ with a huge timestamp locks the real sender out (docs/mavlink.md).
 from __future__ import annotations
 
 import hashlib
+import math
 import struct
 import time
 from collections import Counter
@@ -206,6 +207,7 @@ class MavCodec:
             self._tx.signing.sign_outgoing = True
             self._tx.signing.timestamp = signing.next_timestamp()
         self.rejects: Counter[str] = Counter()
+        self.clamped: Counter[str] = Counter()  # fields sent clamped to their wire type
         self.signed_senders: set[tuple[int, int]] = set()  # seen with a good signature
         self.last_unknown_id = -1
         self.skipped = 0  # frames left undecoded because their id was not wanted
@@ -289,10 +291,21 @@ class MavCodec:
         return Frame(msg, bytes(raw), sysid, compid, msgid, 2 if v2 else 1, signed)
 
     def pack(self, msg: Any) -> bytes:
-        """Serialise with our sysid/compid and the next sequence number. Unsigned MAVLink 2
-        frames of messages without char[] fields are built here (the same bytes as
-        pymavlink's packer, tests/test_codec.py, at a third of its cost); the rest, and every
-        signed frame, go through pymavlink."""
+        """Serialise with our sysid/compid and the next sequence number. A field its wire
+        type cannot hold (an int16 climb rate past 327 m/s, NaN in an integer, a float past
+        float32's range) is clamped to the type's range and counted in ``clamped``: a
+        value out of range must not stop the sender."""
+        try:
+            return self._pack(msg)
+        except (struct.error, OverflowError, ValueError, TypeError):
+            for name in clamp_fields(msg):
+                self.clamped[f"{type(msg).msgname}.{name}"] += 1
+            return self._pack(msg)
+
+    def _pack(self, msg: Any) -> bytes:
+        """Unsigned MAVLink 2 frames of messages without char[] fields are built here (the
+        same bytes as pymavlink's packer, tests/test_codec.py, at a third of its cost); the
+        rest, and every signed frame, go through pymavlink."""
         names = None if self.signing is not None else _pack_plan(msg)
         if names is None:
             if self.signing is not None:
@@ -328,6 +341,52 @@ class MavCodec:
         self.tx_frames += 1
         self.tx_bytes += len(buf)
         return buf
+
+
+_INT_RANGES = {
+    f"{sign}int{bits}_t": (
+        (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if sign == "" else (0, 2**bits - 1)
+    )
+    for sign in ("", "u")
+    for bits in (8, 16, 32, 64)
+}
+_FLOAT32_MAX = 3.4028234663852886e38
+
+
+def _clamped(v: Any, ftype: str) -> Any:
+    if ftype in _INT_RANGES:
+        lo, hi = _INT_RANGES[ftype]
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            return 0
+        if f != f:
+            return 0
+        return int(min(max(f, lo), hi)) if not lo <= f <= hi else int(v)
+    if ftype == "float":
+        try:
+            f = float(v)
+        except (TypeError, ValueError):  # not a real number (a complex, None): unknown
+            return math.nan
+        if f != f or abs(f) == math.inf:  # NaN and ±inf are float32 values
+            return f
+        return min(max(f, -_FLOAT32_MAX), _FLOAT32_MAX)
+    return v
+
+
+def clamp_fields(msg: Any) -> list[str]:
+    """Clamp every numeric field of ``msg`` to its wire type, in place; the names changed."""
+    cls = type(msg)
+    changed = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        if ftype in ("char", "double"):
+            continue
+        v = getattr(msg, name)
+        new = [_clamped(x, ftype) for x in v] if isinstance(v, list | tuple) else _clamped(v, ftype)
+        if new != v and not (isinstance(v, float) and v != v and new != new):
+            setattr(msg, name, new)
+            changed.append(name)
+    return changed
 
 
 def _unpack(buf: bytearray, msgid: int, hl: int, mlen: int, signed: bool, crc: int) -> Any:

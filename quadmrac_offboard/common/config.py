@@ -259,7 +259,9 @@ class InitialConfig:
     rates_rad_s: tuple[float, ...] = param(
         (0.0, 0.0, 0.0), unit="rad/s", doc="φ̇, θ̇, ψ̇ at t = 0", length=3
     )
-    z_m: float = param(0.0, unit="m", doc="altitude at t = 0 (z up)", ge=0)
+    # A quadrotor's ceiling: the start is within a few km of home (JSBSim's atmosphere and
+    # the rotors' thrust are modelled for the lower troposphere).
+    z_m: float = param(0.0, unit="m", doc="altitude at t = 0 (z up)", ge=0, le=5000)
     vz_mps: float = param(0.0, unit="m/s", doc="vertical speed at t = 0")
     hover_rotors: bool = param(True, doc="rotors start at hover speed (matters with lag)")
 
@@ -344,7 +346,9 @@ class VehicleConfig:
     battery_capacity_mah: float = param(5000.0, unit="mAh", doc="capacity", gt=0)
     home_lat_deg: float = param(47.397742, unit="deg", doc="home latitude", ge=-90, le=90)
     home_lon_deg: float = param(8.545594, unit="deg", doc="home longitude", ge=-180, le=180)
-    home_alt_m: float = param(488.0, unit="m", doc="home altitude AMSL")
+    # From the Dead Sea shore to Everest's summit: what a multirotor's home can be (the
+    # altitude telemetry's int32 mm and JSBSim's atmosphere hold far more).
+    home_alt_m: float = param(488.0, unit="m", doc="home altitude AMSL", ge=-450, le=9000)
     lockstep_idle_s: float = param(
         0.5, unit="s", doc="lockstep: advance anyway after this long with no setpoint", gt=0
     )

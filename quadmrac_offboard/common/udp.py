@@ -27,11 +27,34 @@ class _Protocol(asyncio.DatagramProtocol):
         self.sock: socket.socket | None = None
         self.busy_poll_s = 0.0
         self.polled = 0
+        self.drain_max = 0
+        self.drained = 0
+        self.paused = False
 
     def datagram_received(self, data: bytes, addr: Addr) -> None:
         self.on_datagram(data, (addr[0], addr[1]))
+        if self.drain_max and self.sock is not None:
+            self._drain()
         if self.busy_poll_s > 0.0 and self.sock is not None:
             self._busy_poll()
+
+    def _drain(self) -> None:
+        """Read what else is queued, up to ``drain_max`` datagrams: asyncio reads one per
+        wake-up, and a process that sleeps between its ticks (the simulator's clock) would
+        take one datagram a millisecond, so a small flood would queue its peer's stream
+        behind it. Bounded, so one wake-up's work is too."""
+        assert self.sock is not None
+        for _ in range(self.drain_max):
+            if self.paused:
+                return
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return
+            self.drained += 1
+            self.on_datagram(data, (addr[0], addr[1]))
 
     def _busy_poll(self) -> None:
         """Wait for the peer's answer by polling the socket instead of going back to sleep
@@ -95,6 +118,12 @@ class UdpEndpoint:
         name = sock.getsockname()
         self.local = (name[0], name[1])
 
+    def set_drain(self, n: int) -> None:
+        """After each datagram, read up to ``n`` more that are already queued (0: one per
+        wake-up, asyncio's way)."""
+        if self.protocol is not None:
+            self.protocol.drain_max = n
+
     def set_busy_poll(self, seconds: float) -> None:
         """After each datagram, poll up to ``seconds`` for the next one (0: never)."""
         if self.protocol is not None:
@@ -111,11 +140,15 @@ class UdpEndpoint:
             return
         tr.pause_reading()  # the selector transport has it; typeshed's base does not
         self._paused = True
+        if self.protocol is not None:
+            self.protocol.paused = True
         asyncio.get_running_loop().call_later(seconds, self._resume)
 
     def _resume(self) -> None:
         tr: Any = self.transport
         self._paused = False
+        if self.protocol is not None:
+            self.protocol.paused = False
         if tr is not None and not tr.is_closing():
             tr.resume_reading()
 

@@ -26,11 +26,11 @@ from quadmrac_offboard.common.codec import MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.links import LinkSpec, parse_link
+from quadmrac_offboard.common.source_gate import SourceGate
 from quadmrac_offboard.common.tlog import AnchoredClock, TlogWriter
 from quadmrac_offboard.common.transports import Transport, UdpTransport, transport_for
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
-from quadmrac_offboard.offboard.gate import SourceGate
 from quadmrac_offboard.offboard.latency import LatencyHistogram
 from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
 from quadmrac_offboard.results import TraceWriter, write_trace_csv
@@ -47,6 +47,7 @@ GCS_MSGIDS = frozenset(
     }
 )
 FLOOD_PAUSE_S = 0.1
+DRAIN_MAX = 256  # datagrams read per wake-up beyond the first (asyncio's way is one)
 # Session events shown as warnings (the rest as information).
 WARN_EVENTS = frozenset(
     {"error", "link_lost", "left_offboard", "offboard_denied", "disarmed", "other_vehicle"}
@@ -213,6 +214,7 @@ class FlyApp:
             LOG.warning("no socket of the vehicle's own (%s): flying on the shared one", exc)
             return
         ep.set_busy_poll(self.cfg.offboard.busy_poll_s)
+        ep.set_drain(DRAIN_MAX)
         self.vehicle_ep = ep
 
     def _from_other(self, data: bytes, addr: Addr) -> None:
@@ -362,6 +364,7 @@ class FlyApp:
         await self.transport.open(self._on_datagram)
         if isinstance(self.transport, UdpTransport):
             self.transport.endpoint.set_busy_poll(self.cfg.offboard.busy_poll_s)
+            self.transport.endpoint.set_drain(DRAIN_MAX)
         if self.link.kind == "udpin" and not self.cfg.offboard.gcs_allow:
             LOG.warning(
                 "the first ground station heard may change the MRAC's parameters in flight "
