@@ -12,7 +12,7 @@ import argparse
 import logging
 import sys
 
-from quadmrac_offboard.cli import commands, logcmd
+from quadmrac_offboard.cli import commands, logcmd, sweepcmd
 from quadmrac_offboard.cli.checks import positive, seconds
 from quadmrac_offboard.cli.console import setup_logging
 from quadmrac_offboard.common.errors import QuadmracError
@@ -246,6 +246,8 @@ def build_parser() -> argparse.ArgumentParser:
     fr.add_argument("--jobs", type=int, default=2, help="worker processes")
     _figures(fr)
     fa.set_defaults(func=commands.faults)
+
+    sweepcmd.add_parser(sub, common, _figures)  # quadmrac sweep [plot] (cli/sweepcmd.py)
     return p
 
 

@@ -1,0 +1,234 @@
+"""Running a plan: in this process, on a local Dask cluster, or on an existing one.
+
+``scheduler``:
+
+- ``"local"`` (the default): a ``distributed.LocalCluster`` of one single-threaded worker
+  process per core, bound to 127.0.0.1, dashboard off; closed when the sweep ends;
+- ``"tcp://HOST:PORT"``: the scheduler of a cluster that is already running (``dask
+  scheduler`` and ``dask worker`` on any machines with quadmrac installed); the same tasks;
+- ``"none"``: every chunk in this process, one after another (no Dask at all).
+
+A task is one chunk (:mod:`quadmrac_offboard.sweep.chunks`); its rows come back to this
+process, which writes the chunk's file (:mod:`quadmrac_offboard.sweep.storage`) as each
+one arrives. Chunks whose file exists are not sent again. A worker lost mid-task (killed,
+out of memory, its machine gone) makes the scheduler run the task elsewhere (Dask's
+``allowed-failures``, 3 by default); an exception inside a task is retried ``RETRIES``
+times. Every run depends only on its config and seed, so the rows are the same whichever
+worker computes them, and however the chunks are spread.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.sweep.chunks import ChunkResult, ChunkTask
+from quadmrac_offboard.sweep.plan import Plan, make_plan
+from quadmrac_offboard.sweep.runners import run_chunk, warm_up
+from quadmrac_offboard.sweep.spec import SweepSpec
+from quadmrac_offboard.sweep.storage import SweepStore
+
+LOG = logging.getLogger(__name__)
+RETRIES = 2
+LOOPBACK = "127.0.0.1"
+
+Progress = Callable[[int, int], None]  # (runs done, runs in the sweep)
+OnChunk = Callable[[ChunkResult, Any], None]  # (the chunk's result, the Dask client or None)
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    out: Path
+    n_runs: int
+    n_chunks: int
+    chunks_before: int  # chunks already done when this call started
+    chunks_computed: int
+    wall_s: float  # this call, from the plan to the last file
+    engine_wall_s: float  # from the first task sent to the last file written
+    compute_s: float  # the workers' time inside the computed chunks
+    simulated_s: float  # simulated seconds of the computed chunks
+    workers: int
+    scheduler: str
+
+
+def _dask() -> Any:
+    try:
+        import distributed
+    except ImportError:  # pragma: no cover - the sweep extra is missing
+        raise QuadmracError(
+            "quadmrac sweep runs on Dask: pip install 'quadmrac[sweep]' (dask[distributed]), "
+            "or --scheduler none to run in this process"
+        ) from None
+    return distributed
+
+
+def local_cluster(workers: int | None = None) -> Any:
+    """A LocalCluster of single-threaded worker processes on loopback, dashboard off."""
+    distributed = _dask()
+    n = workers or os.cpu_count() or 1
+    # The scheduler runs in this process: its INFO lines (workers joining and leaving)
+    # would drown the command's own output.
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    return distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        host=LOOPBACK,
+        dashboard_address=None,
+        worker_dashboard_address=None,
+        # The scheduler's HTTP endpoint (health checks) on loopback, any free port; the
+        # dashboard itself is off.
+        scheduler_kwargs={"dashboard": False, "dashboard_address": f"{LOOPBACK}:0"},
+        silence_logs=logging.ERROR,
+    )
+
+
+@contextmanager
+def dask_client(scheduler: str, workers: int | None = None) -> Iterator[Any]:
+    """A connected Client: to a new LocalCluster (``"local"``) or to ``scheduler``."""
+    distributed = _dask()
+    if scheduler == "local":
+        with local_cluster(workers) as cluster, distributed.Client(cluster) as client:
+            yield client
+        return
+    address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+    try:
+        client = distributed.Client(address, timeout="15s")
+    except (OSError, TimeoutError) as exc:
+        raise QuadmracError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=60)
+        except TimeoutError:
+            raise QuadmracError(f"--scheduler {scheduler}: no worker joined in 60 s") from None
+        yield client
+    finally:
+        client.close()
+
+
+def _n_workers(client: Any) -> int:
+    return len(client.scheduler_info().get("workers", {}))
+
+
+def _in_process(tasks: list[ChunkTask]) -> Iterator[ChunkResult]:
+    for t in tasks:
+        yield run_chunk(t)
+
+
+def _on_dask(client: Any, tasks: list[ChunkTask], digest: str) -> Iterator[ChunkResult]:
+    distributed = _dask()
+    futures = client.map(
+        run_chunk,
+        tasks,
+        key=[f"quadmrac-sweep-{digest[:12]}-chunk-{t.chunk}" for t in tasks],
+        retries=RETRIES,
+    )
+    try:
+        for fut in distributed.as_completed(futures):
+            try:
+                res = fut.result()
+            except Exception as exc:
+                raise QuadmracError(f"sweep task {fut.key} failed: {exc!r}") from exc
+            fut.release()
+            yield res
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
+def run_plan(
+    plan: Plan,
+    out: str | Path,
+    scheduler: str = "local",
+    workers: int | None = None,
+    progress: Progress | None = None,
+    on_chunk: OnChunk | None = None,
+    restart: bool = False,
+    warm: bool = True,
+    client: Any = None,
+) -> SweepOutcome:
+    """Run the chunks of ``plan`` not yet in ``out`` (``client``: an open Dask client to
+    use instead of ``scheduler``)."""
+    t0 = time.perf_counter()
+    store = SweepStore(out, plan)
+    done = store.open(restart=restart)
+    todo = [i for i in range(len(plan.chunks)) if i not in done]
+    n_runs = plan.n_runs
+    runs_done = sum(plan.chunks[i][1] - plan.chunks[i][0] for i in done)
+    if progress:
+        progress(runs_done, n_runs)
+    compute = simulated = 0.0
+    n_workers = 1
+    t_engine = time.perf_counter()
+
+    def consume(results: Iterator[ChunkResult], cl: Any) -> None:
+        nonlocal runs_done, compute, simulated
+        for res in results:
+            meta = {"compute_s": res.compute_s, "worker": res.worker}
+            store.write(res.chunk, res.rows, meta)
+            compute += res.compute_s
+            simulated += res.simulated_s
+            runs_done += len(res.rows)
+            if progress:
+                progress(runs_done, n_runs)
+            if on_chunk:
+                on_chunk(res, cl)
+
+    tasks = [plan.task(i) for i in todo]
+    label = scheduler
+    if tasks:
+        if client is not None:
+            label = str(client.scheduler.address)
+            n_workers = _n_workers(client)
+            t_engine = time.perf_counter()
+            consume(_on_dask(client, tasks, plan.digest), client)
+        elif scheduler == "none":
+            t_engine = time.perf_counter()
+            consume(_in_process(tasks), None)
+        else:
+            with dask_client(scheduler, workers) as cl:
+                n_workers = _n_workers(cl)
+                if warm and plan.runner == "batch":
+                    cl.run(warm_up)  # every worker loads the kernel before the clock starts
+                LOG.info("%s: %d workers", cl.scheduler.address, n_workers)
+                t_engine = time.perf_counter()
+                consume(_on_dask(cl, tasks, plan.digest), cl)
+    t_end = time.perf_counter()
+    outcome = SweepOutcome(
+        out=Path(out),
+        n_runs=n_runs,
+        n_chunks=len(plan.chunks),
+        chunks_before=len(done),
+        chunks_computed=len(tasks),
+        wall_s=t_end - t0,
+        engine_wall_s=t_end - t_engine,
+        compute_s=compute,
+        simulated_s=simulated,
+        workers=n_workers,
+        scheduler=label,
+    )
+    store.finish(
+        {
+            "n_runs": n_runs,
+            "n_chunks": len(plan.chunks),
+            "chunks_before": outcome.chunks_before,
+            "chunks_computed": outcome.chunks_computed,
+            "wall_s": outcome.wall_s,
+            "compute_s": compute,
+            "simulated_s": simulated,
+            "workers": n_workers,
+            "scheduler": label,
+        }
+    )
+    return outcome
+
+
+def run_sweep(spec: SweepSpec, out: str | Path, **kw: Any) -> SweepOutcome:
+    """Plan ``spec`` and run it into ``out`` (keywords: :func:`run_plan`)."""
+    return run_plan(make_plan(spec), out, **kw)
