@@ -10,6 +10,7 @@ setup(
         *find_packages(include=["quadmrac_offboard*", "sim_bridge*"]),
         "quadmrac_offboard.configs",
         "quadmrac_offboard.configs.faults",
+        "quadmrac_offboard.configs.sweeps",
     ],
     package_dir={"quadmrac_offboard.configs": "configs"},
     package_data={
@@ -17,5 +18,6 @@ setup(
         "sim_bridge": ["py.typed"],
         "quadmrac_offboard.configs": ["*.toml"],
         "quadmrac_offboard.configs.faults": ["*.toml"],
+        "quadmrac_offboard.configs.sweeps": ["*.toml"],
     },
 )

@@ -1,7 +1,7 @@
 """The house rules, read from the code's imports (docs/architecture.md, "Who may import
 whom"): the control maths imports no I/O, the vehicle reaches into the controller's
 package only through ``common``, ``common`` leans on nothing above it, and the batch
-experiments are imported by nothing but the command line."""
+experiments are imported by nothing but the command line (and the sweeps that run them)."""
 
 from __future__ import annotations
 
@@ -94,9 +94,10 @@ def test_experiments_are_imported_only_by_the_command_line() -> None:
     users = {
         f.relative_to(REPO).as_posix()
         for f in files("quadmrac_offboard")
-        if "experiments" not in f.parts and "cli" not in f.parts
+        if "experiments" not in f.parts and "cli" not in f.parts and "sweep" not in f.parts
         for mod, _ in imports(f)
         if mod.startswith("quadmrac_offboard.experiments")
     }
-    # beside the command line (cli/), only the notebook API may
+    # beside the command line (cli/) and the sweeps (sweep/: batch runs on Dask), only
+    # the notebook API may
     assert users <= {"quadmrac_offboard/api.py"}, users

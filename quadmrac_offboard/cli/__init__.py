@@ -243,7 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated laws, NAME or NAME@GAMMA_SCALE (default: the six, and plain "
         "MRAC and smooth dead-zone at Γ/5)",
     )
-    fr.add_argument("--jobs", type=int, default=2, help="worker processes")
+    fr.add_argument("--jobs", type=int, default=2, help="worker processes (1: in this process)")
+    fr.add_argument("--scheduler", default=None, help="tcp://HOST:PORT: fly on that Dask cluster")
     _figures(fr)
     fa.set_defaults(func=commands.faults)
 

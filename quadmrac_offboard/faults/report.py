@@ -1,21 +1,26 @@
-"""``quadmrac faults report --out DIR``: the fault matrix, profiles x update laws.
+"""``quadmrac faults report --out DIR``: the fault matrix, profiles x update laws, as a sweep.
 
-Rows: every bundled profile, a sweep of independent loss (both directions) and a sweep of
-angle-noise level; columns: e-mod, σ-mod, smooth dead-zone, projection, plain MRAC and the
-non-adaptive baseline. Each cell is one flight on the virtual clock
-(:mod:`quadmrac_offboard.faults.virtual_flight`): the real vehicle logic, session, codec and
-fault pipelines, reproducible from the config, the profile and its seed. Written:
+The matrix is the sweep spec ``configs/sweeps/faults_report.toml`` (rows: every bundled
+profile, a sweep of independent loss in both directions and a sweep of angle-noise
+level; columns: e-mod, σ-mod, smooth dead-zone, projection, plain MRAC and the
+non-adaptive baseline, and the leak-free laws at Γ/5), with ``--laws`` and ``--duration``
+put in. It runs on the sweep machinery (quadmrac_offboard/sweep/): every cell one flight
+on the virtual clock (:mod:`quadmrac_offboard.faults.virtual_flight`: the real vehicle
+logic, session, codec and fault pipelines, reproducible from the config, the profile and
+its seed), in this process (``--jobs 1``), on a local Dask cluster of ``--jobs`` workers,
+or on an existing one (``--scheduler tcp://HOST:PORT``); its rows are kept in DIR/sweep
+(a Parquet dataset: an interrupted report resumes there). Written from the rows:
 faults.json, faults.md and plots of how tracking and Θ̂ degrade and where each law breaks.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
-import math
+import logging
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,14 +29,11 @@ import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.errors import QuadmracError
-from quadmrac_offboard.common.fault_profile import (
-    FaultProfile,
-    bundled_profiles,
-    load_profile,
-    profile_from_table,
-)
+from quadmrac_offboard.common.fault_profile import FaultProfile, profile_from_table
 from quadmrac_offboard.control.layout import AXES
 
+LOG = logging.getLogger(__name__)
+SPEC = "faults_report.toml"  # configs/sweeps/
 LAWS = ("emod", "sigma", "smooth_deadzone", "projection", "mrac", "none")
 # The laws without leakage diverge at 250 Hz with the paper's Γ ≈ 9500 even without a
 # fault (explicit Euler on a stiff adaptive loop; they are fine at the paper's 5 kHz), so
@@ -47,13 +49,10 @@ LAW_LABELS = {
     "mrac@0.2": "plain MRAC Γ/5",
     "smooth_deadzone@0.2": "smooth dead-zone Γ/5",
 }
-LOSS_LEVELS = (0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
-# Tries per command (arm, mode) in the report's flights: at 50 % loss each way a command
-# and its ACK get through one try in four (at 60 %, one in six), and the default 3 tries
-# would fail the start-up before the flight the sweep is about (30: P(fail) ~ 2e-4, 5e-3).
+# Tries per command (arm, mode) in the report's flights (the spec's fixed value; see there).
 REPORT_COMMAND_RETRIES = 30
-NOISE_LEVELS = (0.0, 0.02, 0.05, 0.08, 0.15, 0.3)
 BREAK_E_RMS = 0.1  # rad: tracking no better than not moving (the commands are ±0.1 rad)
+LAW_AXIS = "tag.law,mrac.law,mrac.gamma*"
 
 
 @dataclass(frozen=True)
@@ -87,69 +86,65 @@ def noise_profile(std: float, seed: int = 201) -> FaultProfile:
     )
 
 
-def cells(laws: tuple[str, ...]) -> list[Cell]:
-    out: list[Cell] = []
-    for path in bundled_profiles():
-        prof = load_profile(path)
-        out += [Cell(prof.name, "profile", 0.0, law, prof) for law in laws]
-    # One seed per level (the same for every law): levels are independent draws, laws
-    # at one level meet the same faults.
-    for i, p in enumerate(LOSS_LEVELS):
-        prof = loss_profile(p, 101 + i)
-        out += [Cell(prof.name, "loss", p, law, prof) for law in laws]
-    for i, s in enumerate(NOISE_LEVELS):
-        prof = noise_profile(s, 201 + i)
-        out += [Cell(prof.name, "noise", s, law, prof) for law in laws]
-    return out
+def row_name(group: str, level: float, profile: str) -> str:
+    """A matrix row's name: the profile's, or the sweep level's."""
+    if group == "loss":
+        return f"loss {100 * level:g} %"
+    if group == "noise":
+        return f"noise {level:g} rad"
+    return profile
+
+
+def result_of(row: dict[str, Any], law: str, group: str, level: float, seed: int) -> dict[str, Any]:
+    """One sweep row (quadmrac_offboard/sweep/runners.py: virtual_run) as a matrix cell."""
+    axes = {
+        ax: {
+            "e_rms": row[f"{ax}_e_rms"],
+            "true_e_rms": row[f"{ax}_true_e_rms"],
+            "theta_err_max": row[f"{ax}_theta_err_max"],
+            "theta_hat_final": row[f"{ax}_theta_hat_final"],
+            "c2": row[f"{ax}_c2"],
+        }
+        for ax in AXES
+    }
+    true_mean = row["true_e_rms"]
+    failed = bool(row["failed"])
+    return {
+        "row": row_name(group, level, str(row.get("faults.profile") or "")),
+        "group": group,
+        "level": level,
+        "law": law,
+        "seed": seed,
+        "axes": axes,
+        "e_rms_mean": row["e_rms"],
+        "true_e_rms_mean": true_mean,
+        "theta_err_max": row["theta_err_max"],
+        "outside_c2": any(axes[ax]["theta_err_max"] > axes[ax]["c2"] for ax in AXES),
+        "failed": failed,
+        "broken": failed or not true_mean < BREAK_E_RMS,
+        "error": row["error"] or None,
+        "failsafes": row["failsafes"],
+        "link_losses": row["link_losses"],
+        "recoveries": row["recoveries"],
+        "samples": row["samples"],
+        "wall_s": row.get("wall_s", float("nan")),
+    }
 
 
 def run_cell(args: tuple[Cell, str, float]) -> dict[str, Any]:
-    """One flight (in a worker process): its metrics as plain data."""
-    from quadmrac_offboard.faults.virtual_flight import THETA_COLS, fly_virtual
+    """One cell flown alone (what the sweep does for each of its runs)."""
+    from quadmrac_offboard.sweep.chunks import RunTask
+    from quadmrac_offboard.sweep.runners import virtual_run
+    from quadmrac_offboard.sweep.uncertainty import Uncertainty
 
     cell, cfg_path, duration = args
-    cfg = law_config(load_config(cfg_path), cell.law)
+    cfg = law_config(load_config(cfg_path), cell.law).replace(run__duration_s=duration)
     t0 = time.perf_counter()
-    r = fly_virtual(cfg, cell.profile, duration)
-    s = r.summary
-    axes: dict[str, Any] = {}
-    for i, ax in enumerate(AXES):
-        a = s["axes"][ax]
-        col = THETA_COLS[i]
-        th = r.trace[:, col] if r.trace.shape[1] > col else np.zeros(1)
-        err = np.abs(th - a["theta_ideal"])
-        axes[ax] = {
-            "e_rms": a["e_rms"],
-            "true_e_rms": r.true_e_rms[ax],
-            "theta_err_max": float(err.max()) if err.size else 0.0,
-            "theta_hat_final": a["theta_hat_final"],
-            "c2": a["c2"],
-        }
-    e_mean = float(np.mean([axes[ax]["e_rms"] for ax in AXES]))
-    true_mean = float(np.mean([axes[ax]["true_e_rms"] for ax in AXES]))
-    th_max = max(axes[ax]["theta_err_max"] for ax in AXES)
-    outside_c2 = any(axes[ax]["theta_err_max"] > axes[ax]["c2"] for ax in AXES)
-    failed = s["phase"] != "DONE" or r.crashed or not math.isfinite(e_mean)
-    return {
-        "row": cell.row,
-        "group": cell.group,
-        "level": cell.level,
-        "law": cell.law,
-        "seed": cell.profile.seed,
-        "axes": axes,
-        "e_rms_mean": e_mean,
-        "true_e_rms_mean": true_mean,
-        "theta_err_max": th_max,
-        "outside_c2": outside_c2,
-        "failed": failed,
-        "broken": failed or not true_mean < BREAK_E_RMS,
-        "error": s["error"],
-        "failsafes": len(r.failsafes),
-        "link_losses": s["link"]["losses"],
-        "recoveries": s["recoveries"],
-        "samples": s["samples"],
-        "wall_s": time.perf_counter() - t0,
-    }
+    row = virtual_run(RunTask(0, 0, cfg.run.seed, 0, cfg, Uncertainty(), cell.profile))
+    row["wall_s"] = time.perf_counter() - t0
+    res = result_of(row, cell.law, cell.group, cell.level, cell.profile.seed)
+    res["row"] = cell.row
+    return res
 
 
 def breaking_points(results: list[dict[str, Any]], group: str) -> dict[str, float | None]:
@@ -308,8 +303,58 @@ def plots(doc: dict[str, Any], out: Path, fmt: str = "png", dpi: float = 150) ->
     return files
 
 
+def report_spec(cfg_path: str | Path, laws: tuple[str, ...], duration_s: float) -> Any:
+    """configs/sweeps/faults_report.toml on ``cfg_path``, with these laws and flights."""
+    from quadmrac_offboard.sweep.fields import parse_field
+    from quadmrac_offboard.sweep.spec import GridAxis, load_spec
+
+    spec = load_spec(bundled_config_path("sweeps") / SPEC)
+    steps = []
+    for law in laws:
+        name, _, scale = law.partition("@")
+        steps.append((law, name, float(scale) if scale else 1.0))
+    duration = parse_field("run.duration_s", spec.path, "fixed")
+    blocks = []
+    for b in spec.blocks:
+        grid = tuple(
+            GridAxis(ax.fields, tuple(steps))
+            if ",".join(f.text for f in ax.fields) == LAW_AXIS
+            else ax
+            for ax in b.grid
+        )
+        fixed = tuple((f, v) for f, v in b.fixed if f.text != duration.text) + (
+            (duration, float(duration_s)),
+        )
+        blocks.append(dataclasses.replace(b, grid=grid, fixed=fixed))
+    return dataclasses.replace(
+        spec,
+        blocks=tuple(blocks),
+        config_path=Path(cfg_path),
+        settings=dataclasses.replace(spec.settings, config=str(cfg_path)),
+    )
+
+
+def _engine(args: argparse.Namespace) -> str:
+    """Where the flights run: --scheduler, else this process (--jobs 1) or a local cluster
+    (this process when Dask is not installed)."""
+    scheduler = getattr(args, "scheduler", None)
+    if scheduler:
+        return str(scheduler)
+    if args.jobs <= 1:
+        return "none"
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        LOG.warning("dask[distributed] is not installed: the flights run in this process")
+        return "none"
+    return "local"
+
+
 def run_report(args: argparse.Namespace) -> int:
     from tqdm import tqdm
+
+    from quadmrac_offboard.sweep.engine import run_plan
+    from quadmrac_offboard.sweep.plan import make_plan
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -321,27 +366,32 @@ def run_report(args: argparse.Namespace) -> int:
         if law not in LAW_LABELS:
             known = ", ".join(LAW_LABELS)
             raise QuadmracError(f"faults report --laws: unknown law {law!r} (known: {known})")
-    todo = cells(laws)
+    plan = make_plan(report_spec(cfg_path, laws, args.duration))
     t0 = time.perf_counter()
-    results: list[dict[str, Any] | None] = [None] * len(todo)
-    jobs = [(c, cfg_path, args.duration) for c in todo]
     with tqdm(
-        total=len(todo), desc="faults report", unit="run", file=sys.stderr, disable=not show
+        total=plan.n_runs, desc="faults report", unit="run", file=sys.stderr, disable=not show
     ) as bar:
-        if args.jobs <= 1:
-            for i, j in enumerate(jobs):
-                results[i] = run_cell(j)
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(args.jobs) as ex:
-                futs = {ex.submit(run_cell, j): i for i, j in enumerate(jobs)}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    r = results[futs[fut]]
-                    assert r is not None
-                    bar.set_postfix_str(f"{r['row']} / {r['law']}")
-                    bar.update(1)
-    done = [r for r in results if r is not None]
+
+        def progress(done: int, total: int) -> None:
+            bar.n = done
+            bar.refresh()
+
+        def on_chunk(res: Any, _client: Any) -> None:
+            p = plan.points[res.rows[0]["point"]]
+            bar.set_postfix_str(
+                f"{p.values.get('faults.profile') or p.block} / {p.values['tag.law']}"
+            )
+
+        run_plan(
+            plan,
+            out / "sweep",
+            scheduler=_engine(args),
+            workers=max(1, args.jobs),
+            progress=progress,
+            on_chunk=on_chunk,
+            restart=True,  # another matrix (laws, duration, config) starts over there
+        )
+    done = _results(plan, out / "sweep")
     doc: dict[str, Any] = {
         "config": Path(cfg_path).name,
         "duration_s": args.duration,
@@ -360,6 +410,22 @@ def run_report(args: argparse.Namespace) -> int:
     print(md.split("## The controller's own")[0])
     print(
         f"wrote {out / 'faults.json'}, {out / 'faults.md'} and {len(figs)} plots "
-        f"({doc['wall_s']:.0f} s)"
+        f"({doc['wall_s']:.0f} s); the runs in {out / 'sweep'}"
     )
     return 0
+
+
+def _results(plan: Any, sweep_dir: Path) -> list[dict[str, Any]]:
+    """The matrix's cells from the sweep's rows, in the spec's order."""
+    from quadmrac_offboard.sweep.storage import read_results, run_walls
+
+    rows = read_results(sweep_dir, complete=True).to_pylist()
+    walls = run_walls(sweep_dir)
+    out = []
+    for row in rows:
+        p = plan.points[row["point"]]
+        row["wall_s"] = walls.get(row["run"], float("nan"))
+        level = float(p.values.get("tag.level", 0.0))
+        assert p.profile is not None
+        out.append(result_of(row, str(p.values["tag.law"]), p.block, level, p.profile.seed))
+    return out

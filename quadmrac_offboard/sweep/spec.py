@@ -33,6 +33,7 @@ field (the command line prints it on one line).
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,7 +190,9 @@ def _grid(table: Any, spec: str, where: str) -> tuple[GridAxis, ...]:
         if not isinstance(values, list) or not values:
             raise ConfigError(spec, at, "must be a non-empty array of values")
         steps: list[tuple[Any, ...]] = []
-        if len(fields) == 1:
+        if len(fields) == 1 and fields[0].is_profile_choice:
+            steps = [(v,) for v in _expand_profiles(values, spec, at)]
+        elif len(fields) == 1:
             steps = [(v,) for v in values]
         else:
             for i, v in enumerate(values):
@@ -200,6 +203,23 @@ def _grid(table: Any, spec: str, where: str) -> tuple[GridAxis, ...]:
                 steps.append(tuple(v))
         axes.append(GridAxis(fields, tuple(steps)))
     return tuple(axes)
+
+
+def _expand_profiles(values: list[Any], spec: str, where: str) -> list[Any]:
+    """faults.profile values: a pattern with * or ? stands for the bundled profiles whose
+    names match it, in name order (``"*"``: every bundled profile)."""
+    from quadmrac_offboard.common.fault_profile import bundled_profiles
+
+    out: list[Any] = []
+    for v in values:
+        if isinstance(v, str) and any(c in v for c in "*?["):
+            names = [q.stem for q in bundled_profiles() if fnmatch.fnmatchcase(q.stem, v)]
+            if not names:
+                raise ConfigError(spec, where, f"{v!r} matches no bundled profile")
+            out += names
+        else:
+            out.append(v)
+    return out
 
 
 def _number(v: Any, spec: str, where: str) -> float:

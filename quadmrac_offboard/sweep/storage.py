@@ -231,3 +231,19 @@ def read_results(out: str | Path, complete: bool = False) -> pa.Table:
         return schema.empty_table()
     t = pa.concat_tables([pq.read_table(f) for f in files])
     return t.sort_by("run").replace_schema_metadata(None)
+
+
+def run_walls(out: str | Path) -> dict[int, float]:
+    """Per run, its chunk's compute time divided among its runs (from the files' metadata)."""
+    _, pq = _arrow()
+    man = read_manifest(out)
+    walls: dict[int, float] = {}
+    for i, (a, b) in enumerate(man["chunks"]):
+        f = Path(out) / RUNS / chunk_name(i)
+        if not f.exists():
+            continue
+        meta = pq.read_schema(f).metadata or {}
+        info = json.loads(meta.get(b"quadmrac", b"{}"))
+        for r in range(a, b):
+            walls[r] = float(info.get("compute_s", float("nan"))) / (b - a)
+    return walls
