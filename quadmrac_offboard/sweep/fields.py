@@ -113,7 +113,7 @@ def parse_field(text: str, spec: str, where: str) -> FieldPath:
             f"unknown field {text!r}: a path starts with a config section "
             f"({', '.join(CONFIG_SECTIONS)}), uncertainty, faults or tag",
         )
-    if not rest:
+    if not rest or (space == "config" and len(rest) < 2):
         raise ConfigError(spec, where, f"{text!r} names a whole section, not a field")
     if space == "tag":
         if len(rest) != 1 or scale:

@@ -158,14 +158,19 @@ def resolve_spec(text: str | Path) -> Path:
 
 
 def _beside(spec: Path, name: str, what: str, kind: str) -> Path:
+    """A config or profile a spec names: beside the spec, else bundled; the error names
+    the spec and its key."""
     p = spec.parent / name
     if p.is_file():
         return p
-    if kind == "profile":
-        from quadmrac_offboard.common.fault_profile import resolve_profile
+    try:
+        if kind == "profile":
+            from quadmrac_offboard.common.fault_profile import resolve_profile
 
-        return resolve_profile(name, what)
-    return resolve_config(name, what)
+            return resolve_profile(name, what)
+        return resolve_config(name, what)
+    except ConfigError as exc:
+        raise ConfigError(str(spec), what, f"{name!r}: {exc.message}") from None
 
 
 def _fixed(table: Any, spec: str, where: str) -> tuple[tuple[FieldPath, Any], ...]:
