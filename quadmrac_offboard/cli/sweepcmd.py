@@ -60,6 +60,13 @@ def add_parser(
     )
     pl.add_argument("--out", default=None, help="where the images go (default: DIR/plots)")
     pl.add_argument("--title", default=None, help="figure title prefix (default: the sweep's name)")
+    pl.add_argument(
+        "--broken-above",
+        type=float,
+        default=None,
+        metavar="RAD",
+        help="mark runs whose true tracking error is at least this as broken, like diverged ones",
+    )
     figures(pl)
     sw.set_defaults(func=sweep)
 
@@ -140,6 +147,7 @@ def plot(args: argparse.Namespace) -> int:
         fmt=args.format,
         dpi=args.dpi,
         title=args.title,
+        broken_above=args.broken_above,
     )
     for f in files:
         print(f"wrote {f}")

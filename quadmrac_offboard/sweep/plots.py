@@ -1,11 +1,12 @@
 """Heat maps of a sweep: a metric over two of its axes, median and worst over the runs of
 each cell (the seeds, and any axis not drawn), one panel per value of a third axis.
 
-A diverged run (state non-finite; a virtual flight that crashed or never flew) counts as
-infinitely bad: a cell's worst is "diverged" when any of its runs diverged, its median
-when half or more did; such cells are drawn black with a ✗ and the count. Axes with many
-distinct values (a Latin hypercube's) are cut into quantile bins. Colours are on a log
-scale shared by every panel of a figure.
+A diverged run (state non-finite; a virtual flight that crashed or never flew; with
+``broken_above``, a true tracking error at least that) counts as infinitely bad: a cell's
+worst is "diverged" when any of its runs diverged, its median when half or more did; such
+cells are drawn black with a ✗ and the count. Axes with many distinct values (a Latin
+hypercube's) are cut into quantile bins. Colours are on a log scale shared by every panel
+of a figure.
 """
 
 from __future__ import annotations
@@ -98,9 +99,11 @@ def plot_sweep(
     fmt: str = "png",
     dpi: float = 150,
     title: str | None = None,
+    broken_above: float | None = None,
 ) -> list[Path]:
     """Heat maps of ``metrics`` over fields ``x`` and ``y`` (one panel per ``facet`` value);
-    the images' paths."""
+    the images' paths. ``broken_above``: a run whose true tracking error (rad) is at least
+    this counts as diverged too (no better than not moving, as the fault report has it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -138,6 +141,11 @@ def plot_sweep(
     bad = np.asarray(t.column("diverged").to_pylist(), bool)
     if "failed" in t.column_names:
         bad |= np.asarray(t.column("failed").to_pylist(), bool)
+    why = "diverged / failed runs"
+    if broken_above is not None:
+        true = np.asarray([np.nan if v is None else v for v in t.column("true_e_rms").to_pylist()])
+        bad |= ~(true < broken_above)
+        why = f"diverged runs, or true error ≥ {broken_above:g} rad"
     name = title or man.get("name", "sweep")
     files: list[Path] = []
     for m in metrics:
@@ -202,7 +210,7 @@ def plot_sweep(
                     ax.set_ylabel(y, fontsize=8)
         assert im is not None
         fig.colorbar(im, ax=axes, shrink=0.8, label=LABELS.get(m, m))
-        fig.suptitle(f"{name}: {m} (black ✗: diverged / failed runs)", fontsize=10)
+        fig.suptitle(f"{name}: {m} (black ✗: {why})", fontsize=10)
         path = Path(dest) / f"{_safe(name)}_{_safe(m)}_{_safe(x)}_{_safe(y)}.{fmt}"
         fig.savefig(path, dpi=dpi)
         plt.close(fig)
