@@ -88,13 +88,17 @@ def test_batch_rows_are_the_batch_simulators_numbers() -> None:
             assert row[f"{ax}_theta_err_l2"] == a.theta_err_l2
             assert row[f"{ax}_theta_hat_peak"] == a.theta_hat_max_abs
         assert row["altitude_e_rms"] == m.altitude_e_rms and row["diverged"] is False
-    # The true tracking error: the traced true angle against the reference model.
+    # The true tracking error: the traced true angle against the reference model, every
+    # sweep.true_error_period_s (0.02 s: every other row of a 0.01 s trace).
     r = simulate(seeded(cfg, 9), record=True)
+    assert cfg.metrics.record_period_s == 0.01
     for i, ax in enumerate(AXES):
-        d = r.trace[:, TR_TRUE + 2 * i] - r.trace[:, TR_XM + 2 * i]
+        d = r.trace[::2, TR_TRUE + 2 * i] - r.trace[::2, TR_XM + 2 * i]
         assert rows[1][f"{ax}_true_e_rms"] == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-12)
         assert rows[1][f"{ax}_true_e_rms"] < 0.5 * rows[1][f"{ax}_e_rms"]  # noise hidden in e
     assert rows[1][f"{AXES[0]}_c2"] == r.bounds["roll"].c2
+    off = BatchRunner().run(RunTask(1, 0, 9, 1, cfg, Uncertainty(), None), 0.0)
+    assert np.isnan(off["true_e_rms"]) and off["roll_e_rms"] == rows[1]["roll_e_rms"]
     # An inertia error changes the flight, not the controller's design.
     off = runner.run(RunTask(0, 0, 9, 0, cfg, Uncertainty(inertia=0.4), None))
     assert off["roll_theta_ideal"] == rows[1]["roll_theta_ideal"]

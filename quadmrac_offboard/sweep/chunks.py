@@ -43,15 +43,23 @@ class ChunkTask:
     chunk: int
     runner: str
     runs: tuple[RunTask, ...]
+    true_error_period_s: float = 0.02  # batch runner (0: no true error)
+    token: str = ""  # the plan's digest and the chunk: names the task
+
+    def __dask_tokenize__(self) -> object:
+        """What Dask hashes for this argument: the plan's digest and the chunk number say
+        it all (walking the configs inside took Dask 35 ms per task)."""
+        return ("quadmrac-sweep-chunk", self.token or repr(self))
 
 
 @dataclass(frozen=True)
 class ChunkResult:
-    """Rows (one per run, plain Python values) and the worker's compute time."""
+    """Rows (one per run, plain Python values) and the worker's time."""
 
     chunk: int
     rows: list[dict[str, Any]]
-    compute_s: float
+    compute_s: float  # wall time inside the task
+    cpu_s: float  # the worker process's CPU time inside the task
     simulated_s: float
     worker: str
 

@@ -52,7 +52,8 @@ class SweepOutcome:
     chunks_computed: int
     wall_s: float  # this call, from the plan to the last file
     engine_wall_s: float  # from the first task sent to the last file written
-    compute_s: float  # the workers' time inside the computed chunks
+    compute_s: float  # the workers' wall time inside the computed chunks
+    cpu_s: float  # the workers' CPU time inside them
     simulated_s: float  # simulated seconds of the computed chunks
     workers: int
     scheduler: str
@@ -69,13 +70,32 @@ def _dask() -> Any:
     return distributed
 
 
+# What a local cluster of a few workers does not need, measured idle on 2 workers: 0.08
+# CPU-s per second with Dask's defaults, 0.02 with these (the event loops' 20 ms tick, the
+# memory monitor's 100 ms, the system monitor, the workers' statistical profiler). Set
+# while the cluster and its client start (the workers take the config when spawned).
+QUIET_CONFIG = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.worker.profile.enabled": False,
+}
+
+
 def local_cluster(workers: int | None = None) -> Any:
     """A LocalCluster of single-threaded worker processes on loopback, dashboard off."""
+    import dask
+
     distributed = _dask()
     n = workers or os.cpu_count() or 1
     # The scheduler runs in this process: its INFO lines (workers joining and leaving)
     # would drown the command's own output.
     logging.getLogger("distributed").setLevel(logging.WARNING)
+    with dask.config.set(QUIET_CONFIG):
+        return _local_cluster(distributed, n)
+
+
+def _local_cluster(distributed: Any, n: int) -> Any:
     return distributed.LocalCluster(
         n_workers=n,
         threads_per_worker=1,
@@ -93,10 +113,15 @@ def local_cluster(workers: int | None = None) -> Any:
 @contextmanager
 def dask_client(scheduler: str, workers: int | None = None) -> Iterator[Any]:
     """A connected Client: to a new LocalCluster (``"local"``) or to ``scheduler``."""
+    import dask
+
     distributed = _dask()
     if scheduler == "local":
-        with local_cluster(workers) as cluster, distributed.Client(cluster) as client:
-            yield client
+        with local_cluster(workers) as cluster:
+            with dask.config.set(QUIET_CONFIG):
+                client = distributed.Client(cluster)
+            with client:
+                yield client
         return
     address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
     try:
@@ -131,10 +156,10 @@ def _on_dask(client: Any, tasks: list[ChunkTask], digest: str) -> Iterator[Chunk
         retries=RETRIES,
     )
     try:
-        for fut in distributed.as_completed(futures):
-            try:
-                res = fut.result()
-            except Exception as exc:
+        # with_results: each result is fetched as its task ends, not on asking for it
+        for fut, res in distributed.as_completed(futures, with_results=True, raise_errors=False):
+            if fut.status == "error":
+                exc = fut.exception()
                 raise QuadmracError(f"sweep task {fut.key} failed: {exc!r}") from exc
             fut.release()
             yield res
@@ -163,16 +188,17 @@ def run_plan(
     runs_done = sum(plan.chunks[i][1] - plan.chunks[i][0] for i in done)
     if progress:
         progress(runs_done, n_runs)
-    compute = simulated = 0.0
+    compute = simulated = cpu = 0.0
     n_workers = 1
     t_engine = time.perf_counter()
 
     def consume(results: Iterator[ChunkResult], cl: Any) -> None:
-        nonlocal runs_done, compute, simulated
+        nonlocal runs_done, compute, simulated, cpu
         for res in results:
-            meta = {"compute_s": res.compute_s, "worker": res.worker}
+            meta = {"compute_s": res.compute_s, "cpu_s": res.cpu_s, "worker": res.worker}
             store.write(res.chunk, res.rows, meta)
             compute += res.compute_s
+            cpu += res.cpu_s
             simulated += res.simulated_s
             runs_done += len(res.rows)
             if progress:
@@ -209,6 +235,7 @@ def run_plan(
         wall_s=t_end - t0,
         engine_wall_s=t_end - t_engine,
         compute_s=compute,
+        cpu_s=cpu,
         simulated_s=simulated,
         workers=n_workers,
         scheduler=label,

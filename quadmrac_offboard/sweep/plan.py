@@ -177,7 +177,13 @@ class Plan:
         for run in range(a, b):
             p, seed, k = self.run_ref(run)
             runs.append(RunTask(run, p.index, seed, k, p.cfg, p.uncertainty, p.profile))
-        return ChunkTask(chunk, self.runner, tuple(runs))
+        return ChunkTask(
+            chunk,
+            self.runner,
+            tuple(runs),
+            self.spec.settings.true_error_period_s,
+            f"{self.digest}-{chunk}",
+        )
 
     def simulated_s(self, chunk: int | None = None) -> float:
         """Simulated seconds of one chunk (or of the whole sweep)."""
@@ -185,8 +191,19 @@ class Plan:
         return sum(self.run_ref(r)[0].cfg.run.duration_s for r in rng)
 
 
+def true_error_steps(period_s: float, dt_s: float) -> int:
+    """Physics steps between true-error samples (0: not a whole number of steps)."""
+    n = round(period_s / dt_s)
+    return n if n >= 1 and abs(n * dt_s - period_s) <= 1e-9 * max(1.0, period_s) else 0
+
+
 def _check_batch(
-    cfg: ExperimentConfig, unc: Uncertainty, designs: dict[Any, Any], spec: str, where: str
+    cfg: ExperimentConfig,
+    unc: Uncertainty,
+    designs: dict[Any, Any],
+    spec: str,
+    where: str,
+    period: float,
 ) -> None:
     """What the batch kernel would refuse (timing that is no whole number of steps, CSV
     commands, rotor faults on a plant without rotors), found now rather than on a worker."""
@@ -198,6 +215,12 @@ def _check_batch(
         ri = prepare(cfg, designs)
     except (ValueError, QuadmracError) as exc:
         raise ConfigError(spec, "run", f"{exc} ({where})") from None
+    if period > 0 and true_error_steps(period, cfg.run.dt_s) == 0:
+        raise ConfigError(
+            spec,
+            "sweep.true_error_period_s",
+            f"{period:g} s is not a whole number of run.dt_s = {cfg.run.dt_s:g} s ({where})",
+        )
     if not unc.nominal:
         unc.apply_to_vector(ri.pl, cfg.plant, spec)
 
@@ -216,7 +239,9 @@ def make_plan(spec: SweepSpec) -> Plan:
             if spec.settings.runner == "batch":
                 k = (*(id(getattr(cfg, s)) for s in _SECTION_TYPES), id(unc))
                 if k not in checked:
-                    _check_batch(cfg, unc, designs, spec.path, where)
+                    _check_batch(
+                        cfg, unc, designs, spec.path, where, spec.settings.true_error_period_s
+                    )
                     checked.add(k)
             values: dict[str, Any] = {}
             for f, v in assignments:
@@ -248,6 +273,7 @@ def make_plan(spec: SweepSpec) -> Plan:
         "runner": spec.settings.runner,
         "seeds": list(spec.seeds),
         "chunks": chunks,
+        "true_error_period_s": spec.settings.true_error_period_s,
         "base": builder.base_map,
         "profile": None if builder.base_profile is None else to_mapping(builder.base_profile),
         "points": digest_points,

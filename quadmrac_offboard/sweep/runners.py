@@ -24,6 +24,7 @@ import math
 import os
 import socket
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -93,84 +94,111 @@ def seeded(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
     return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, seed=seed))
 
 
-def _rms_wrapped(d: np.ndarray, wrap: bool) -> float:
+def _rms(d: np.ndarray, wrap: bool) -> float:
+    """rms of an angle error (``wrap``: taken into (-π, π] first, for yaw)."""
     if wrap:
         d = (d + np.pi) % (2 * np.pi) - np.pi
-    return float(np.sqrt(np.mean(d * d))) if d.size else float("nan")
+    return math.sqrt(float(d @ d) / d.size) if d.size else float("nan")
 
 
 def _summaries(row: dict[str, Any]) -> None:
-    row["e_rms"] = float(np.mean([row[f"{ax}_e_rms"] for ax in AXES]))
-    row["true_e_rms"] = float(np.mean([row[f"{ax}_true_e_rms"] for ax in AXES]))
+    row["e_rms"] = sum(row[f"{ax}_e_rms"] for ax in AXES) / len(AXES)
+    row["true_e_rms"] = sum(row[f"{ax}_true_e_rms"] for ax in AXES) / len(AXES)
     row["theta_hat_peak"] = float(max(row[f"{ax}_theta_hat_peak"] for ax in AXES))
 
 
+@dataclass
+class _PointInputs:
+    """What every run of one point shares: the kernel's inputs but the seed, the true
+    plant, the bounds, the trace buffer."""
+
+    ri: Any
+    pl: np.ndarray
+    x0: np.ndarray
+    tm: np.ndarray
+    rec: np.ndarray
+    every: int
+    bounds: dict[str, Any]
+
+
 class BatchRunner:
-    """Batch runs, one after another, sharing designs and the trace buffer."""
+    """Batch runs, one after another; a point's inputs are built once for its seeds."""
 
     def __init__(self) -> None:
         self.designs: dict[Any, Any] = {}
-        self.bounds: dict[tuple[int, float, float], Any] = {}
         self.buffers: dict[int, np.ndarray] = {}
+        self._last: tuple[ExperimentConfig, Any, float, _PointInputs] | None = None
 
-    def run(self, t: RunTask) -> dict[str, Any]:
+    def _point(self, t: RunTask, period_s: float) -> _PointInputs:
+        # The seeds of a point come one after another, sharing one config object (the
+        # cache holds it, so no other object can take its id).
+        last = self._last
+        if last is not None and last[0] is t.cfg and last[1:3] == (t.uncertainty, period_s):
+            return last[3]
         from quadmrac_offboard.control.build import axis_bounds
-        from quadmrac_offboard.control.scoring import N_MT, metrics_from_vector
-        from quadmrac_offboard.control.trace import TR_TRUE, TR_XM, empty_rows
-        from quadmrac_offboard.experiments.kernel import (
-            SCRATCH_SHAPE,
-            WORK_SHAPE,
-            run_kernel,
-        )
+        from quadmrac_offboard.experiments.kernel import TM_RECORD_EVERY
         from quadmrac_offboard.experiments.simulate import prepare
-        from sim_bridge import rng as rng_mod
+        from quadmrac_offboard.sweep.plan import true_error_steps
         from sim_bridge.plant_backend import initial_state
 
-        cfg = seeded(t.cfg, t.seed)
-        ri = prepare(cfg, self.designs)
+        cfg = t.cfg
+        ri = prepare(cfg, self.designs)  # run.seed plays no part in these inputs
         pl, x0 = ri.pl, ri.x0
         if not t.uncertainty.nominal:
             pl = t.uncertainty.apply_to_vector(ri.pl, cfg.plant, "<sweep>")
             x0 = initial_state(cfg.initial, pl)
-        every = ri.record_every
-        n_rec = (ri.n_steps + every - 1) // every
+        every = true_error_steps(period_s, cfg.run.dt_s) if period_s > 0 else 0
+        tm = ri.tm.copy()
+        tm[TM_RECORD_EVERY] = every
+        n_rec = (ri.n_steps + every - 1) // every if every else 0
         rec = self.buffers.get(n_rec)
         if rec is None:
+            from quadmrac_offboard.control.trace import empty_rows
+
             rec = self.buffers[n_rec] = empty_rows(n_rec)
+        sigma = cfg.mrac.sigma
+        bounds = axis_bounds(ri.ctrl, sigma, cfg.perturbation.zeta_max) if sigma > 0 else {}
+        p = _PointInputs(ri, pl, x0, tm, rec, every, bounds)
+        self._last = (t.cfg, t.uncertainty, period_s, p)
+        return p
+
+    def run(self, t: RunTask, true_error_period_s: float = 0.02) -> dict[str, Any]:
+        from quadmrac_offboard.control.scoring import N_MT, metrics_from_vector
+        from quadmrac_offboard.control.trace import TR_TRUE, TR_XM
+        from quadmrac_offboard.experiments.kernel import SCRATCH_SHAPE, WORK_SHAPE, run_kernel
+        from sim_bridge import rng as rng_mod
+
+        p = self._point(t, true_error_period_s)
+        ri, c, rec = p.ri, p.ri.ctrl, p.rec
         m = np.zeros(N_MT)
-        c = ri.ctrl
         run_kernel(
-            pl,
+            p.pl,
             c.axp,
             c.alt,
             c.theta0,
             c.theta_ideal,
             ri.cp,
             ri.nm,
-            x0,
-            ri.tm,
+            p.x0,
+            p.tm,
             rec,
             m,
-            rng_mod.new_state(ri.seed),
+            rng_mod.new_state(t.seed),
             np.zeros(WORK_SHAPE),
             np.zeros(SCRATCH_SHAPE),
         )
         met = metrics_from_vector(m, c.theta_ideal, ri.sample_period_s)
-        dt = float(cfg.run.dt_s)
-        k_end = round(met.t_end_s / dt)
-        n = min(n_rec, (k_end + every - 1) // every)  # rows the run wrote
-        sigma = cfg.mrac.sigma
-        bounds: dict[str, Any] = {}
-        if sigma > 0:
-            key = (id(c), sigma, cfg.perturbation.zeta_max)
-            if key not in self.bounds:
-                self.bounds[key] = axis_bounds(c, sigma, cfg.perturbation.zeta_max)
-            bounds = self.bounds[key]
+        n = 0
+        if p.every:
+            k_end = round(met.t_end_s / float(t.cfg.run.dt_s))
+            n = min(rec.shape[0], (k_end + p.every - 1) // p.every)  # rows the run wrote
         row: dict[str, Any] = {"run": t.run, "point": t.point, "seed": t.seed}
         for i, ax in enumerate(AXES):
             a = met.axes[ax]
-            b = bounds.get(ax)
-            d = rec[:n, TR_TRUE + 2 * i] - rec[:n, TR_XM + 2 * i]
+            b = p.bounds.get(ax)
+            true_e = float("nan")
+            if n:
+                true_e = _rms(rec[:n, TR_TRUE + 2 * i] - rec[:n, TR_XM + 2 * i], ax == "yaw")
             row.update(
                 {
                     f"{ax}_e_norm_discrete": a.e_norm_discrete,
@@ -185,7 +213,7 @@ class BatchRunner:
                     f"{ax}_c2_as_printed": None if b is None else b.c2_as_printed,
                     f"{ax}_theta_hat_final": a.theta_hat_final,
                     f"{ax}_theta_ideal": a.theta_ideal,
-                    f"{ax}_true_e_rms": _rms_wrapped(d, ax == "yaw"),
+                    f"{ax}_true_e_rms": true_e,
                     f"{ax}_theta_hat_peak": a.theta_hat_max_abs,
                 }
             )
@@ -294,11 +322,12 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
     """A chunk's runs, in order (the function Dask runs on a worker)."""
     global _BATCH
     t0 = time.perf_counter()
+    c0 = time.process_time()
     rows: list[dict[str, Any]] = []
     if task.runner == "batch":
         if _BATCH is None:
             _BATCH = BatchRunner()
-        rows = [_BATCH.run(t) for t in task.runs]
+        rows = [_BATCH.run(t, task.true_error_period_s) for t in task.runs]
     elif task.runner == "virtual":
         rows = [virtual_run(t) for t in task.runs]
     else:
@@ -307,6 +336,7 @@ def run_chunk(task: ChunkTask) -> ChunkResult:
         chunk=task.chunk,
         rows=rows,
         compute_s=time.perf_counter() - t0,
+        cpu_s=time.process_time() - c0,
         simulated_s=float(sum(r["t_end_s"] for r in rows)),
         worker=f"{socket.gethostname()}:{os.getpid()}",
     )

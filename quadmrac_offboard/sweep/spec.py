@@ -72,6 +72,13 @@ class SweepSettings:
     )
     seed: int = param(1, doc="seed of the Latin hypercube sampler", ge=0)
     chunk_runs: int = param(0, doc="runs per task (0: sized from the runs' length)", ge=0)
+    true_error_period_s: float = param(
+        0.02,
+        unit="s",
+        doc="batch runner: the true tracking error is the rms over samples this far apart "
+        "(a whole number of run.dt_s; 0: not computed, NaN)",
+        ge=0,
+    )
 
 
 @dataclass(frozen=True)
