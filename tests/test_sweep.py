@@ -147,8 +147,8 @@ def test_a_local_cluster_gives_the_same_rows(tmp_path: Path, reference: Any) -> 
 def test_a_worker_killed_mid_sweep_loses_nothing_and_duplicates_nothing(tmp_path: Path) -> None:
     from distributed import Client
 
-    # 5 kHz physics: each chunk is some 50 ms of work, so the kill lands mid-sweep.
-    spec = load_spec(tiny(tmp_path, duration=10.0, dt=0.0002))
+    # 5 kHz physics, 50 s: each chunk is some 0.1 s of work, so the kill lands mid-task.
+    spec = load_spec(tiny(tmp_path, duration=50.0, dt=0.0002))
     plan = make_plan(spec)
     run_plan(plan, tmp_path / "ref", scheduler="none")
     killed: list[int] = []
@@ -160,10 +160,20 @@ def test_a_worker_killed_mid_sweep_loses_nothing_and_duplicates_nothing(tmp_path
             os.kill(victim, signal.SIGKILL)
             killed.append(victim)
 
+    def lost(dask_scheduler: Any) -> list[str]:
+        """Our tasks the scheduler took back from a worker that went away mid-task."""
+        return [
+            str(t.key)
+            for t in dask_scheduler.transition_log
+            if "quadmrac-sweep" in str(t.key) and t.start == "processing" and t.finish != "memory"
+        ]
+
     with local_cluster(2) as lc, Client(lc) as client:
         o = run_plan(plan, tmp_path / "out", client=client, on_chunk=kill_one)
         after = set(client.run(os.getpid).values())
+        retried = client.run_on_scheduler(lost)
     assert killed and killed[0] not in after  # the nanny started a new worker
+    assert retried, "the kill landed between tasks: nothing was retried"
     t = read_results(tmp_path / "out", complete=True)
     runs = t.column("run").to_pylist()
     assert runs == list(range(plan.n_runs)) and len(set(runs)) == len(runs)

@@ -233,3 +233,29 @@ def test_uncertainty_changes_only_the_flown_vehicle() -> None:
     assert pl[PL_MASS] == cfg.plant.mass_kg  # the nominal vector untouched
     ev = {e.parameter: e.value for e in u.plant_events(cfg.plant)}
     assert ev == tv and Uncertainty().nominal and not u.nominal
+
+
+def test_every_bundled_spec_plans() -> None:
+    specs = sorted((bundled_config_path("sweeps")).glob("*.toml"))
+    assert {p.stem for p in specs} >= {
+        "example",
+        "faults_report",
+        "robustness_noise_gamma",
+        "robustness_inertia_sigma",
+    }
+    for p in specs:
+        plan = make_plan(load_spec(p))
+        assert plan.n_runs > 0 and plan.chunks[-1][1] == plan.n_runs, p
+
+
+def test_heat_map_axes_bin_a_hypercube_and_keep_a_grid() -> None:
+    from quadmrac_offboard.sweep.plots import N_BINS, _positions
+
+    idx, labels = _positions([0.3, 0.1, 0.2, 0.1])
+    assert labels == ["0.1", "0.2", "0.3"] and list(idx) == [2, 0, 1, 0]
+    idx, labels = _positions(["emod", "sigma", "emod"])
+    assert labels == ["emod", "sigma"] and list(idx) == [0, 1, 0]
+    x = list(np.linspace(0, 1, 40))
+    idx, labels = _positions(x)
+    assert len(labels) == N_BINS and idx.min() == 0 and idx.max() == N_BINS - 1
+    assert list(np.bincount(idx)) == [5] * N_BINS
