@@ -72,11 +72,16 @@ def add_parser(
 
 
 def _bar(quiet: bool) -> tuple[Any, Callable[[int, int], None]]:
+    """A bar of runs with tqdm's ETA; runs done before this call (a resumed sweep) are its
+    ``initial``, so they do not count in the rate."""
     bar = progress_bar(progress_wanted(quiet), total=0, desc="sweep", unit="run")
+    first = [True]
 
     def progress(done: int, total: int) -> None:
-        if bar.total != total:
+        if first[0]:
+            first[0] = False
             bar.reset(total=total)
+            bar.initial = done
         bar.n = done
         bar.refresh()
 
@@ -90,6 +95,8 @@ def sweep(args: argparse.Namespace) -> int:
         raise checks.UsageError("sweep needs --spec FILE and --out DIR (or: sweep plot DIR)")
     if args.workers is not None and args.workers < 1:
         raise checks.UsageError(f"--workers: expected a count >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler != "local":
+        LOG.warning("--workers sizes a local cluster; %s has its own workers", args.scheduler)
     from quadmrac_offboard.sweep.engine import run_plan
     from quadmrac_offboard.sweep.plan import make_plan
     from quadmrac_offboard.sweep.spec import load_spec, resolve_spec

@@ -84,38 +84,34 @@ QUIET_CONFIG = {
 
 def local_cluster(workers: int | None = None) -> Any:
     """A LocalCluster of single-threaded worker processes on loopback, dashboard off."""
+    distributed = _dask()
     import dask
 
-    distributed = _dask()
     n = workers or os.cpu_count() or 1
     # The scheduler runs in this process: its INFO lines (workers joining and leaving)
     # would drown the command's own output.
     logging.getLogger("distributed").setLevel(logging.WARNING)
     with dask.config.set(QUIET_CONFIG):
-        return _local_cluster(distributed, n)
-
-
-def _local_cluster(distributed: Any, n: int) -> Any:
-    return distributed.LocalCluster(
-        n_workers=n,
-        threads_per_worker=1,
-        processes=True,
-        host=LOOPBACK,
-        dashboard_address=None,
-        worker_dashboard_address=None,
-        # The scheduler's HTTP endpoint (health checks) on loopback, any free port; the
-        # dashboard itself is off.
-        scheduler_kwargs={"dashboard": False, "dashboard_address": f"{LOOPBACK}:0"},
-        silence_logs=logging.ERROR,
-    )
+        return distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host=LOOPBACK,
+            dashboard_address=None,
+            worker_dashboard_address=None,
+            # The scheduler's HTTP endpoint (health checks) on loopback, any free port; the
+            # dashboard itself is off.
+            scheduler_kwargs={"dashboard": False, "dashboard_address": f"{LOOPBACK}:0"},
+            silence_logs=logging.ERROR,
+        )
 
 
 @contextmanager
 def dask_client(scheduler: str, workers: int | None = None) -> Iterator[Any]:
     """A connected Client: to a new LocalCluster (``"local"``) or to ``scheduler``."""
+    distributed = _dask()
     import dask
 
-    distributed = _dask()
     if scheduler == "local":
         with local_cluster(workers) as cluster:
             with dask.config.set(QUIET_CONFIG):
