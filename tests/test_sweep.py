@@ -280,6 +280,8 @@ def test_a_virtual_sweep_flies_link_faults(tmp_path: Path) -> None:
     )
     plan = make_plan(load_spec(p))
     run_plan(plan, tmp_path / "out", scheduler="none")
+    run_plan(plan, tmp_path / "dask", scheduler="local", workers=2)
+    assert read_results(tmp_path / "dask").equals(read_results(tmp_path / "out"))
     t = read_results(tmp_path / "out", complete=True).to_pylist()
     assert [r["phase"] for r in t] == ["DONE", "DONE"] and not any(r["failed"] for r in t)
     assert t[0]["true_e_rms"] < 0.02 and t[1]["samples"] < t[0]["samples"]  # datagrams lost

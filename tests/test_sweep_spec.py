@@ -207,8 +207,9 @@ def test_blocks_and_the_faults_report_spec() -> None:
 
 
 def test_chunks_depend_on_the_spec_only() -> None:
-    assert chunk_size("batch", 1000, 50_000) == 25  # 50 s at 1 kHz: 25 runs, 0.25 s
-    assert chunk_size("batch", 1000, 250_000) == 5  # at 5 kHz
+    assert chunk_size("batch", 5000, 50_000) == 100  # 50 s at 1 kHz: 100 runs, ~1 s
+    assert chunk_size("batch", 5000, 250_000) == 20  # at 5 kHz
+    assert chunk_size("batch", 1000, 50_000) == 63  # at least 16 chunks
     assert chunk_size("batch", 32, 1000) == 32 // MIN_CHUNKS
     assert chunk_size("virtual", 1000, 50_000) == 1
     assert chunk_size("batch", 1000, 50_000, requested=7) == 7

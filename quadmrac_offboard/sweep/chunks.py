@@ -2,9 +2,10 @@
 
 A chunk is a contiguous range of run numbers. Its size depends on the spec alone (never on
 the cluster), so an interrupted sweep resumes with the same chunks on any number of
-workers. The automatic size aims at about 0.25 s of one core's work per task (Dask's
-own cost per task is a few milliseconds: under 5 %, measured in benchmarks/bench_sweep.py)
-while leaving at least ``MIN_CHUNKS`` tasks to share out.
+workers. The automatic size aims at about 1 s of one core's work per task while leaving
+at least ``MIN_CHUNKS`` tasks to share out: Dask's own cost and this process's (the rows
+back, the chunk's file) are then about 2.5 % of the work; at 0.25 s per task they were 5 %
+(benchmarks/bench_sweep.py, docs/performance.md).
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.sweep.uncertainty import Uncertainty
 
 # One 1 kHz physics step of the batch kernel costs about 200 ns on this project's machine:
-# 1.25 M steps is about 0.25 s (25 runs of 50 s at 1 kHz, 5 at 5 kHz).
-TARGET_STEPS = 1_250_000
+# 5 M steps is about 1 s (100 runs of 50 s at 1 kHz, 20 at 5 kHz).
+TARGET_STEPS = 5_000_000
 MIN_CHUNKS = 16
 
 

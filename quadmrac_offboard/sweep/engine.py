@@ -54,6 +54,7 @@ class SweepOutcome:
     engine_wall_s: float  # from the first task sent to the last file written
     compute_s: float  # the workers' wall time inside the computed chunks
     cpu_s: float  # the workers' CPU time inside them
+    write_cpu_s: float  # this process's CPU time writing the chunks' files
     simulated_s: float  # simulated seconds of the computed chunks
     workers: int
     scheduler: str
@@ -184,15 +185,17 @@ def run_plan(
     runs_done = sum(plan.chunks[i][1] - plan.chunks[i][0] for i in done)
     if progress:
         progress(runs_done, n_runs)
-    compute = simulated = cpu = 0.0
+    compute = simulated = cpu = write = 0.0
     n_workers = 1
     t_engine = time.perf_counter()
 
     def consume(results: Iterator[ChunkResult], cl: Any) -> None:
-        nonlocal runs_done, compute, simulated, cpu
+        nonlocal runs_done, compute, simulated, cpu, write
         for res in results:
             meta = {"compute_s": res.compute_s, "cpu_s": res.cpu_s, "worker": res.worker}
+            w0 = time.thread_time()
             store.write(res.chunk, res.rows, meta)
+            write += time.thread_time() - w0
             compute += res.compute_s
             cpu += res.cpu_s
             simulated += res.simulated_s
@@ -232,6 +235,7 @@ def run_plan(
         engine_wall_s=t_end - t_engine,
         compute_s=compute,
         cpu_s=cpu,
+        write_cpu_s=write,
         simulated_s=simulated,
         workers=n_workers,
         scheduler=label,
