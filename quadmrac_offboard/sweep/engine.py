@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -146,10 +147,14 @@ def _in_process(tasks: list[ChunkTask]) -> Iterator[ChunkResult]:
 
 def _on_dask(client: Any, tasks: list[ChunkTask], digest: str) -> Iterator[ChunkResult]:
     distributed = _dask()
+    # Keys unique to this submission: a key the scheduler still holds from an earlier
+    # submission (released a moment ago, or another client's) would be shared with it,
+    # and re-submitting a key being forgotten can leave its future waiting for ever.
+    run_id = uuid.uuid4().hex[:8]
     futures = client.map(
         run_chunk,
         tasks,
-        key=[f"quadmrac-sweep-{digest[:12]}-chunk-{t.chunk}" for t in tasks],
+        key=[f"quadmrac-sweep-{digest[:12]}-{run_id}-chunk-{t.chunk}" for t in tasks],
         retries=RETRIES,
     )
     try:
