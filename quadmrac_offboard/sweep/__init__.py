@@ -10,6 +10,7 @@ Modules, in the order a sweep passes through them:
 - ``spec``: the spec file, checked field by field (errors name the file and the field).
 - ``sampling``: grid products, linked axes and the seeded Latin hypercube.
 - ``plan``: every point built and validated, the runs (point x seed) and their chunks.
+- ``chunks``: what a task carries to a worker and back, and how big a chunk is.
 - ``runners``: what a worker does with a chunk: the batch kernel or the virtual-clock flight.
 - ``storage``: the output directory: manifest, atomic per-chunk Parquet files, the dataset.
 - ``engine``: in this process, on a local Dask cluster, or on an existing one.
