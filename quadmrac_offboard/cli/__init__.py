@@ -12,7 +12,7 @@ import argparse
 import logging
 import sys
 
-from quadmrac_offboard.cli import commands, logcmd
+from quadmrac_offboard.cli import commands, logcmd, sweepcmd
 from quadmrac_offboard.cli.checks import positive, seconds
 from quadmrac_offboard.cli.console import setup_logging
 from quadmrac_offboard.common.errors import QuadmracError
@@ -255,9 +255,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated laws, NAME or NAME@GAMMA_SCALE (default: the six, and plain "
         "MRAC and smooth dead-zone at Γ/5)",
     )
-    fr.add_argument("--jobs", type=int, default=2, help="worker processes")
+    fr.add_argument("--jobs", type=int, default=2, help="worker processes (1: in this process)")
+    fr.add_argument("--scheduler", default=None, help="tcp://HOST:PORT: fly on that Dask cluster")
     _figures(fr)
     fa.set_defaults(func=commands.faults)
+
+    sweepcmd.add_parser(sub, common, _figures)  # quadmrac sweep [plot] (cli/sweepcmd.py)
     return p
 
 
