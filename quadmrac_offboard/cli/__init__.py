@@ -257,6 +257,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     fr.add_argument("--jobs", type=int, default=2, help="worker processes (1: in this process)")
     fr.add_argument("--scheduler", default=None, help="tcp://HOST:PORT: fly on that Dask cluster")
+    fr.add_argument(
+        "--airframe-seeds",
+        type=int,
+        default=8,
+        help="seeds per airframe case (the F450, a rotor at 70 %%, mass and inertia off by "
+        "30 %%; extended law, paper's law, non-adaptive); 0: none",
+    )
     _figures(fr)
     fa.set_defaults(func=commands.faults)
 

@@ -214,6 +214,10 @@ def markdown(doc: dict[str, Any]) -> str:
     lines += _table(doc, lambda c: "" if c["samples"] == 0 else f"{c['e_rms_mean']:.4f}")
     lines += ["", "## Largest |Θ̂ − Θ| over the flight (any axis)", ""]
     lines += _table(doc, lambda c: "" if c["samples"] == 0 else f"{c['theta_err_max']:.3g}")
+    if doc.get("airframes"):
+        from quadmrac_offboard.faults.airframe_report import markdown_lines
+
+        lines += ["", *markdown_lines(doc["airframes"])]
     failed = [r for r in res if r["failed"]]
     if failed:
         lines += ["", "## Failed runs", ""]
@@ -392,6 +396,19 @@ def run_report(args: argparse.Namespace) -> int:
             restart=True,  # another matrix (laws, duration, config) starts over there
         )
     done = _results(plan, out / "sweep")
+    airframes: list[dict[str, Any]] = []
+    n_air = getattr(args, "airframe_seeds", 0)
+    if n_air:
+        from quadmrac_offboard.faults.airframe_report import airframe_rows
+
+        with tqdm(desc="airframes", unit="flight", file=sys.stderr, disable=not show) as bar:
+
+            def tick(done_n: int, total: int) -> None:
+                bar.total = total
+                bar.n = done_n
+                bar.refresh()
+
+            airframes = airframe_rows(n_air, max(1, args.jobs), tick)
     doc: dict[str, Any] = {
         "config": Path(cfg_path).name,
         "duration_s": args.duration,
@@ -402,12 +419,22 @@ def run_report(args: argparse.Namespace) -> int:
         "wall_s": time.perf_counter() - t0,
         "breaks": {"loss": breaking_points(done, "loss"), "noise": breaking_points(done, "noise")},
         "results": done,
+        "airframes": airframes,
     }
     (out / "faults.json").write_text(json.dumps(doc, indent=2) + "\n")
     md = markdown(doc)
     (out / "faults.md").write_text(md)
     figs = plots(doc, out, getattr(args, "format", "png"), getattr(args, "dpi", 150))
+    if airframes:
+        from quadmrac_offboard.faults.airframe_report import plot as airframe_plot
+
+        p = airframe_plot(airframes, out, getattr(args, "format", "png"), getattr(args, "dpi", 150))
+        figs += [p] if p is not None else []
     print(md.split("## The controller's own")[0])
+    if airframes:
+        from quadmrac_offboard.faults.airframe_report import markdown_lines
+
+        print("\n".join(markdown_lines(airframes)) + "\n")
     print(
         f"wrote {out / 'faults.json'}, {out / 'faults.md'} and {len(figs)} plots "
         f"({doc['wall_s']:.0f} s); the runs in {out / 'sweep'}"
