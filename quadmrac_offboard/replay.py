@@ -536,8 +536,6 @@ def _envelope(rows: np.ndarray, buckets: int) -> np.ndarray:
         return rows
     breaks = np.flatnonzero(np.isnan(rows[:, TR_T]))
     parts: list[np.ndarray] = []
-    import warnings
-
     for lo, hi in itertools.pairwise([-1, *breaks.tolist(), n]):
         seg = rows[lo + 1 : hi]
         if len(seg):
@@ -546,10 +544,15 @@ def _envelope(rows: np.ndarray, buckets: int) -> np.ndarray:
             b = np.concatenate((seg, np.full((pad, seg.shape[1]), np.nan))).reshape(
                 -1, k, seg.shape[1]
             )
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN run: NaN
-                two = np.stack((np.nanmin(b, axis=1), np.nanmax(b, axis=1)), axis=1)
-                two[:, :, TR_T] = np.nanmean(b[:, :, TR_T], axis=1)[:, None]
+            # fmin/fmax skip NaN and give NaN for an all-NaN run without the warning
+            # nanmin raises (warnings.catch_warnings is process-wide: it races with the
+            # CSV thread beside the plots)
+            two = np.stack((np.fmin.reduce(b, axis=1), np.fmax.reduce(b, axis=1)), axis=1)
+            tt = b[:, :, TR_T]
+            ok = ~np.isnan(tt)
+            n_ok = ok.sum(axis=1)
+            mean_t = np.where(ok, tt, 0.0).sum(axis=1) / np.maximum(n_ok, 1)
+            two[:, :, TR_T] = np.where(n_ok > 0, mean_t, np.nan)[:, None]
             parts.append(two.reshape(-1, seg.shape[1]))
         if hi < n:
             parts.append(rows[hi : hi + 1])  # the break itself

@@ -301,6 +301,24 @@ def test_sessions_replayed_on_their_own_and_never_back(
     assert s["sessions"][1]["t_start_s"] - t[398] == pytest.approx(0.004 * 376, abs=1e-6)
 
 
+def test_envelope_of_a_column_without_values_is_nan_and_silent() -> None:
+    """A column with no value in a pixel run (an altitude the log lacks) gives NaN there,
+    without numpy's all-NaN warning (it was printed by every replay of such a log)."""
+    import warnings
+
+    rows = np.zeros((3000, 3))
+    rows[:, TR_T] = np.arange(3000) * 0.004
+    rows[:, 1] = np.sin(rows[:, TR_T])
+    rows[:, 2] = np.nan
+    rows[:40, 2] = 1.0  # runs of 30 samples: one full, one a third full, the rest empty
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = _envelope(rows, 100)
+    assert (env[:4, 2] == 1.0).all() and np.isnan(env[4:, 2]).all()
+    assert np.all(np.diff(env[::2, TR_T]) > 0)  # each run at its mean time
+    assert env[:, 1].max() == rows[:, 1].max() and env[:, 1].min() == rows[:, 1].min()
+
+
 def test_submarine_and_slow_logs_warned_or_refused(
     tmp_path: Path, cfg: ExperimentConfig, capsys: pytest.CaptureFixture[str]
 ) -> None:
