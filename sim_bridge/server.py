@@ -24,6 +24,7 @@ import asyncio
 import contextlib
 import csv
 import gc
+import math
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -187,6 +188,7 @@ class SimServer:
         self._running = False  # run() is serving (a partner socket can be opened)
         self.heard_client = False
         self._last_advance = time.monotonic()
+        self._last_setpoint_wall = -math.inf  # wall time a client's setpoint last stepped it
         self._done = asyncio.Event()
         self._wake = asyncio.Event()
         self._held: list[Any] = []
@@ -276,6 +278,7 @@ class SimServer:
                 and self.ap.offboard_sp.t_s != before
                 and not self._finished()
             ):
+                self._last_setpoint_wall = time.monotonic()
                 self._advance(self.period_steps)
                 stepped = True
         if not stepped:
@@ -415,11 +418,15 @@ class SimServer:
             if now - self._last_advance >= idle:
                 self.stats.idle_advances += 1
                 self._advance(self.period_steps)
-            # Waiting for setpoints, simulated time all but stops: when less than a second
-            # of it passed in a wall second, a heartbeat anyway, so a client that joins now
-            # (or a ground station) sees a vehicle.
+            # Waiting for setpoints, simulated time all but stops: when no setpoint has
+            # stepped the vehicle for a wall second and less than a second of simulated
+            # time passed, a heartbeat anyway, so a client that joins now (or a ground
+            # station) sees a vehicle. Not while a client flies it: a flight slower than
+            # real time on a busy machine is not an idle vehicle, and a heartbeat put in
+            # by the wall clock would make the lockstep stream depend on the machine.
             if now - last_hb >= 1.0:
-                if self.ap.now - sim_at_hb < 1.0:
+                idle_client = now - self._last_setpoint_wall >= 1.0
+                if idle_client and self.ap.now - sim_at_hb < 1.0:
                     self._boot_heartbeat()
                     self.flush()
                 last_hb, sim_at_hb = now, self.ap.now
