@@ -106,3 +106,19 @@ def test_demo_interrupted_writes_its_partial_outputs(tmp_path: Path) -> None:
     assert s["interrupted"] and s["samples"] > 100
     for name in ("trace.csv", "demo_tracking.png", "demo_theta_hat.png"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_the_wall_clock_net_grows_with_the_flight() -> None:
+    """The run's wall-clock limit is a net for a hung run, not a limit on flights: a
+    fixed 600 s ended a 10-minute real-time flight at 9 minutes (measured with
+    benchmarks/bench_demo.py --realtime --duration 600)."""
+    from quadmrac_offboard.common.config import bundled_config_path, load_config
+    from quadmrac_offboard.offboard.app import FlyApp
+
+    cfg = load_config(bundled_config_path("px4.toml"))
+    long = FlyApp(cfg, connect="udpin:127.0.0.1:14540", duration_s=3600.0, progress=False)
+    assert long.wall_timeout_s >= 3 * 3600.0 + cfg.offboard.connect_timeout_s
+    short = FlyApp(cfg, connect="udpin:127.0.0.1:14540", duration_s=5.0, progress=False)
+    assert short.wall_timeout_s == 600.0
+    given = FlyApp(cfg, connect="udpin:127.0.0.1:14540", wall_timeout_s=7.0, progress=False)
+    assert given.wall_timeout_s == 7.0

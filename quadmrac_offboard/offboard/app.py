@@ -62,7 +62,7 @@ class FlyApp:
         tlog: str | Path | None = None,
         duration_s: float | None = None,
         progress: bool = True,
-        wall_timeout_s: float = 600.0,
+        wall_timeout_s: float | None = None,
         signing: Signing | None = None,
         require_signed: bool = False,
         link_faults: FaultProfile | None = None,
@@ -114,7 +114,17 @@ class FlyApp:
         self.rx = 0
         self.tx = 0
         self.progress = progress
-        self.wall_timeout_s = wall_timeout_s
+        # A net for a run that hangs, not a limit on flights: it grows with the flight
+        # (a fixed 600 s ended every real-time flight longer than about 9 minutes), with
+        # room for a lockstep flight slower than real time on a busy machine.
+        self.wall_timeout_s = (
+            wall_timeout_s
+            if wall_timeout_s is not None
+            else max(
+                600.0,
+                cfg.offboard.connect_timeout_s + 3.0 * self.session.duration_s + 120.0,
+            )
+        )
         self._done = asyncio.Event()
         self._bar: Any = None
         self._bar_t = 0.0
