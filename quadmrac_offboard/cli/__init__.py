@@ -72,6 +72,16 @@ def _faults(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def _rt(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--rt",
+        default=None,
+        choices=("auto", "fifo", "nice", "off"),
+        help="real-time scheduling, as PX4 on Linux: auto = SCHED_FIFO where permitted, "
+        f"else nice -10 (default: {default})",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = _common()
     p = argparse.ArgumentParser(
@@ -117,6 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
         "where QGroundControl listens; 'none': no such link",
     )
     s.add_argument("--clock", default="realtime", choices=("realtime", "lockstep"))
+    _rt(s, "auto with --clock realtime, off in lockstep")
     s.add_argument("--backend", default="paper", choices=("paper", "jsbsim"))
     s.add_argument("--config", default=None, help="vehicle TOML or bundled name (default: px4)")
     s.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
@@ -145,6 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="setpoints (default auto: rates on PX4 >= 1.14, from its AUTOPILOT_VERSION)",
     )
     f.add_argument("--transport", default="pymavlink", choices=("pymavlink", "mavsdk"))
+    _rt(f, "off")
     f.add_argument("--config", default=None, help="controller TOML or bundled name (default: px4)")
     f.add_argument("--tlog", default=None, help="write every byte in and out to this tlog")
     f.add_argument("--duration", type=seconds, default=None, help="flight seconds")
@@ -210,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--out", default="demo_out", help="output directory")
     d.add_argument("--config", default=None, help="experiment TOML (default: demo.toml)")
     d.add_argument("--realtime", action="store_true", help="wall-clock time instead of lockstep")
+    _rt(d, "auto for both programs with --realtime, off in lockstep")
     d.add_argument(
         "--backend", default="paper", choices=("paper", "jsbsim"), help="the vehicle's plant"
     )

@@ -182,12 +182,27 @@ def calibrate(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------- services: sim, faults proxy
+def _promote(policy: str) -> str:
+    """Ask for real-time scheduling (common/rt_sched.py); say what was obtained when it
+    is less than what was asked."""
+    from quadmrac_offboard.common.rt_sched import promote
+
+    got = promote(policy)
+    if policy != "off" and not got.startswith("SCHED_FIFO" if policy != "nice" else "nice"):
+        LOG.warning("--rt %s: running %s", policy, got)
+    else:
+        LOG.debug("scheduling: %s", got)
+    return got
+
+
 def _serve(
     run: Callable[[], Awaitable[dict[str, Any]]],
     stop: Callable[[], None],
     args: argparse.Namespace,
+    extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run a service until it ends or SIGINT/SIGTERM; return its report."""
+    """Run a service until it ends or SIGINT/SIGTERM; return its report (with ``extra``
+    added before it is written)."""
     import asyncio
     import signal
 
@@ -198,6 +213,7 @@ def _serve(
         return await run()
 
     report = asyncio.run(serve())
+    report.update(extra or {})
     _write_report(report, args.report)
     return report
 
@@ -221,6 +237,7 @@ def sim(args: argparse.Namespace) -> int:
             "(quadmrac faults), not here",
             args.faults,
         )
+    scheduling = _promote(args.rt or ("auto" if args.clock == "realtime" else "off"))
     try:
         server = SimServer(
             cfg,
@@ -255,7 +272,7 @@ def sim(args: argparse.Namespace) -> int:
         )
         return await server.run()
 
-    rep = _serve(run, server.stop, args)
+    rep = _serve(run, server.stop, args, {"scheduling": scheduling})
     LOG.info(
         "%.1f s simulated; %d frames in, %d out; %d flight(s)",
         rep["sim_time_s"],
@@ -384,10 +401,12 @@ def fly(args: argparse.Namespace) -> int:
         )
     except ValueError as exc:
         raise checks.UsageError(str(exc)) from None
+    scheduling = _promote(args.rt or "off")
     try:
         doc = asyncio.run(app.run(handle_signals=True))
     except OSError as exc:
         raise QuadmracError(f"--connect {args.connect}: {exc.strerror or exc}") from None
+    doc["scheduling"] = scheduling
     if summary is not None:
         write_summary(doc, summary)
     if doc["interrupted"]:

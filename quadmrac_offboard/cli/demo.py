@@ -150,6 +150,7 @@ def run_demo(args: argparse.Namespace) -> int:
             clock = "realtime"
         faults = ["--faults", str(path)]
     verbosity = ["-q"] if args.quiet else ["-v"] * args.verbose
+    rt = ["--rt", args.rt or ("auto" if clock == "realtime" else "off")]
     vehicle_tlog, ctl_tlog = out / "vehicle.tlog", out / "controller.tlog"
     summary_path, trace_path = out / "summary.json", out / "trace.csv"
     truth_path = out / "vehicle_truth.csv"
@@ -172,6 +173,7 @@ def run_demo(args: argparse.Namespace) -> int:
         "--report",
         str(out / "vehicle_report.json"),
         "-q",
+        *rt,
         *faults,
     )
     fly_cmd = _cli(
@@ -188,6 +190,7 @@ def run_demo(args: argparse.Namespace) -> int:
         str(trace_path),
         "--duration",
         str(duration),
+        *rt,
         *faults,
         *verbosity,
     )
