@@ -189,14 +189,3 @@ def test_replay_streams_a_log_over_tcp(tmp_path: Path) -> None:
     buf, recs, _ = read_tlog(tlog)
     mine = b"".join(buf[r.start : r.end] for r in recs if (r.sysid, r.compid) == (1, 1))
     assert bytes(got) == mine
-
-
-def test_the_proxy_takes_udp_strings_and_refuses_streams() -> None:
-    from quadmrac_offboard.cli.checks import UsageError
-    from quadmrac_offboard.cli.commands import _udp_addr
-
-    assert _udp_addr("udp://:14540", "--listen") == ("0.0.0.0", 14540)
-    assert _udp_addr("udpout:127.0.0.1:14541", "--controller") == ("127.0.0.1", 14541)
-    assert _udp_addr("127.0.0.1:14541", "--controller") == ("127.0.0.1", 14541)
-    with pytest.raises(UsageError, match="relays UDP"):
-        _udp_addr("tcp:127.0.0.1:5760", "--listen")

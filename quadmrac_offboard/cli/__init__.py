@@ -98,17 +98,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=commands.calibrate)
 
     s = sub.add_parser(
-        "sim", parents=[common], help="the MAVLink vehicle (a PX4 SITL stand-in) over UDP"
+        "sim",
+        parents=[common],
+        help="the MAVLink vehicle (a PX4 SITL stand-in) over UDP, TCP or a serial line",
     )
     s.add_argument(
         "--bind",
         default="0.0.0.0:14580",
-        help="the offboard link's local HOST:PORT (or udpin:HOST:PORT, udp://HOST:PORT)",
+        help="the offboard link: its local HOST:PORT (or udpin:HOST:PORT, udp://HOST:PORT), "
+        "or a stream as a PX4 on hardware has: tcpin:HOST:PORT (listen), tcp:HOST:PORT "
+        "(connect), /dev/ttyX[,BAUD] or serial:///dev/ttyX[:BAUD]",
     )
     s.add_argument(
         "--remote",
-        default="127.0.0.1:14540",
-        help="HOST:PORT the offboard link sends to first ('none': wait to be heard)",
+        default=None,
+        help="UDP --bind only: HOST:PORT the offboard link sends to first (default "
+        "127.0.0.1:14540; 'none': wait to be heard)",
     )
     s.add_argument(
         "--gcs",
@@ -222,23 +227,31 @@ def build_parser() -> argparse.ArgumentParser:
     fa = sub.add_parser(
         "faults",
         parents=[common],
-        help="fault injection: a faulty UDP proxy (--profile), or the fault report",
+        help="fault injection: a faulty proxy (--profile; UDP, TCP or serial sides), or the "
+        "fault report",
     )
     fa.add_argument("--profile", default=None, help="fault profile (file or bundled name)")
     fa.add_argument(
         "--listen",
         default="127.0.0.1:14540",
-        help="HOST:PORT the vehicle sends to (PX4 SITL's offboard link: 14540)",
+        help="the vehicle side: HOST:PORT the vehicle sends to (PX4 SITL's offboard link: "
+        "14540), or a stream to the vehicle: tcp:HOST:PORT, tcpin:HOST:PORT, /dev/ttyX[,BAUD]",
     )
     fa.add_argument(
-        "--controller", default="127.0.0.1:14541", help="HOST:PORT the controller listens on"
+        "--controller",
+        default="127.0.0.1:14541",
+        help="the controller side: HOST:PORT the controller listens on, or a stream: "
+        "tcpin:HOST:PORT (the controller connects: fly --connect tcp:), tcp:HOST:PORT, "
+        "/dev/ttyX[,BAUD]",
     )
     fa.add_argument(
         "--controller-side",
         default=None,
         help="local HOST:PORT facing the controller (default: a free loopback port)",
     )
-    fa.add_argument("--vehicle", default=None, help="HOST:PORT of the vehicle, to speak first")
+    fa.add_argument(
+        "--vehicle", default=None, help="UDP --listen: HOST:PORT of the vehicle, to speak first"
+    )
     fa.add_argument("--seed", type=int, default=None, help="override the profile's seed")
     fa.add_argument("--duration", type=seconds, default=None, help="stop after S wall seconds")
     fa.add_argument(

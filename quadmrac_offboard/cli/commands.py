@@ -9,13 +9,17 @@ import logging
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadmrac_offboard.cli import checks
 from quadmrac_offboard.cli.console import progress_bar, progress_wanted
 from quadmrac_offboard.common.errors import QuadmracError
 
+if TYPE_CHECKING:
+    from quadmrac_offboard.common.stream_relay import RelayThread
+
 LOG = logging.getLogger(__name__)
+SIM_REMOTE = "127.0.0.1:14540"  # where a UDP --bind sends first, as PX4 SITL's offboard link
 
 
 def _config_path(text: str | None, default: str) -> Path:
@@ -85,23 +89,25 @@ def _hostport(text: str, flag: str) -> tuple[str, int]:
     return checks.resolvable(host, flag), port
 
 
-def _udp_addr(text: str, flag: str, who: str = "the proxy relays") -> tuple[str, int]:
-    """A UDP address as HOST:PORT or as a UDP connection string of either style
-    (udpin:HOST:PORT, udp://:PORT...), for the proxy and the simulator (UDP only, as PX4
-    SITL's MAVLink links)."""
-    if ":" in text and text.split(":", 1)[0].lower() in (
-        "udp",
-        "udpin",
-        "udpout",
-        "tcp",
-        "tcpin",
-        "serial",
-    ):
+def _udp_or_stream(text: str, flag: str) -> Any:
+    """HOST:PORT or a connection string of either style: a UDP one (udpin:HOST:PORT,
+    udp://:PORT...) as its (host, port), a stream (tcp, tcpin, serial) as its LinkSpec."""
+    from quadmrac_offboard.common.links import is_link_string
+
+    if is_link_string(text):
         spec = _link(text, flag)
-        if spec.kind not in ("udpin", "udpout"):
-            raise checks.UsageError(f"{flag} {text}: {who} UDP datagrams, not {spec.kind}")
-        return spec.host, spec.port
+        return (spec.host, spec.port) if spec.kind in ("udpin", "udpout") else spec
     return _hostport(text, flag)
+
+
+def _udp_addr(text: str, flag: str, why: str) -> tuple[str, int]:
+    """A UDP address as HOST:PORT or as a UDP connection string, for the links that stay
+    UDP (the simulator's --remote and --gcs, the proxy's --vehicle and --controller-side);
+    ``why`` completes the error for a stream."""
+    got = _udp_or_stream(text, flag)
+    if not isinstance(got, tuple):
+        raise checks.UsageError(f"{flag} {text}: expected a UDP address, not {got.kind}: {why}")
+    return got
 
 
 def _link(text: str, flag: str) -> Any:
@@ -202,17 +208,33 @@ def _serve(
     return report
 
 
+def _stream_verb(spec: Any) -> str:
+    """How a banner says where a stream link is, as the user typed it."""
+    if spec.listens:
+        return f"listening on {spec.text}"
+    return f"connected to {spec.text}" if spec.kind == "tcp" else f"on {spec.text}"
+
+
 def sim(args: argparse.Namespace) -> int:
     from quadmrac_offboard.common.config import load_config
-    from sim_bridge.server import SimServer
+    from quadmrac_offboard.common.stream_relay import RelayThread
 
     checks.output_file(None if args.report == "-" else args.report, "--report")
     checks.output_file(args.tlog, "--tlog")
     checks.output_file(args.truth, "--truth")
-    speaks = "the simulator speaks (as PX4 SITL's links)"
-    bind = _udp_addr(args.bind, "--bind", speaks)
-    remote = None if args.remote == "none" else _udp_addr(args.remote, "--remote", speaks)
-    gcs = None if args.gcs == "none" else _udp_addr(args.gcs, "--gcs", speaks)
+    link = _udp_or_stream(args.bind, "--bind")
+    remote: tuple[str, int] | None = None
+    if isinstance(link, tuple):
+        text = SIM_REMOTE if args.remote is None else args.remote
+        why = "a stream offboard link goes in --bind"
+        remote = None if text == "none" else _udp_addr(text, "--remote", why)
+    elif args.remote is not None:
+        raise checks.UsageError(
+            f"--remote {args.remote}: with the stream --bind {args.bind} the vehicle talks "
+            "over that stream alone; leave --remote out"
+        )
+    why = "the ground-station link is UDP, as PX4 SITL's"
+    gcs = None if args.gcs == "none" else _udp_addr(args.gcs, "--gcs", why)
     cfg = load_config(_config_path(args.config, "px4.toml"))
     profile = _profile(args)
     if profile is not None and profile.has_link_faults:
@@ -221,6 +243,31 @@ def sim(args: argparse.Namespace) -> int:
             "(quadmrac faults), not here",
             args.faults,
         )
+    relay: RelayThread | None = None
+    bind = link
+    if not isinstance(link, tuple):
+        # The vehicle's UDP core is unchanged: it binds a free loopback port and the relay,
+        # in a thread of its own, carries each frame between that port and the stream.
+        relay = RelayThread(link)
+        bind, remote = ("127.0.0.1", 0), relay.bind()
+    try:
+        return _run_sim(args, cfg, profile, bind, remote, gcs, relay)
+    finally:
+        if relay is not None:
+            relay.stop()
+
+
+def _run_sim(
+    args: argparse.Namespace,
+    cfg: Any,
+    profile: Any,
+    bind: tuple[str, int],
+    remote: tuple[str, int] | None,
+    gcs: tuple[str, int] | None,
+    relay: RelayThread | None,
+) -> int:
+    from sim_bridge.server import SimServer
+
     try:
         server = SimServer(
             cfg,
@@ -241,19 +288,27 @@ def sim(args: argparse.Namespace) -> int:
     async def run() -> dict[str, Any]:
         try:
             await server.open()
+            if relay is not None:  # blocks this loop (10 s at most): it serves nothing yet
+                relay.connect(server.endpoint.local)
         except OSError as exc:
             raise checks.UsageError(f"--bind {args.bind}: {exc.strerror or exc}") from None
         where = server.gcs_local
+        if relay is None:
+            offboard = f"listening on {args.bind}, sending to {args.remote or SIM_REMOTE}"
+        else:
+            local = server.endpoint.local
+            offboard = f"{_stream_verb(relay.relay.spec)} (relayed to {local[0]}:{local[1]})"
         LOG.info(
-            "%s plant, %s clock, listening on %s, sending to %s; ground-station link %s; "
-            "Ctrl-C to stop",
+            "%s plant, %s clock, %s; ground-station link %s; Ctrl-C to stop",
             args.backend,
             args.clock,
-            args.bind,
-            args.remote,
+            offboard,
             "off" if where is None else f"on {where[0]}:{where[1]} sending to {args.gcs}",
         )
-        return await server.run()
+        rep: dict[str, Any] = await server.run()
+        if relay is not None:
+            rep["links"]["onboard"]["stream"] = relay.relay.report()
+        return rep
 
     rep = _serve(run, server.stop, args)
     LOG.info(
@@ -281,19 +336,40 @@ def faults(args: argparse.Namespace) -> int:
     import dataclasses
 
     from quadmrac_offboard.common.fault_profile import load_profile, resolve_profile
+    from quadmrac_offboard.common.stream_relay import StreamRelay
     from quadmrac_offboard.faults.runtime import FaultProxy
 
     checks.output_file(None if args.report == "-" else args.report, "--report")
     profile = load_profile(resolve_profile(args.profile))
     if args.seed is not None:
         profile = dataclasses.replace(profile, seed=args.seed)
+    vside = _udp_or_stream(args.listen, "--listen")
+    ctl = _udp_or_stream(args.controller, "--controller")
+    # A stream side is relayed onto a loopback UDP port of the proxy: the fault pipes see
+    # one datagram per frame, and the address flags of that side have nothing to say.
+    relays: dict[str, StreamRelay] = {}
+    for flag, side, partner in (
+        ("--listen", vside, ("--vehicle", args.vehicle)),
+        ("--controller", ctl, ("--controller-side", args.controller_side)),
+    ):
+        if isinstance(side, tuple):
+            continue
+        if partner[1]:
+            raise checks.UsageError(
+                f"{partner[0]} {partner[1]}: {flag} is the stream {side.text}, which "
+                f"needs no UDP address; leave {partner[0]} out"
+            )
+        relays[flag] = StreamRelay(side)
+    why = "a stream vehicle goes in --listen"
+    vehicle = _udp_addr(args.vehicle, "--vehicle", why) if args.vehicle else None
+    why = "a stream controller goes in --controller"
     proxy = FaultProxy(
         profile,
-        vehicle_side=_udp_addr(args.listen, "--listen"),
-        controller=_udp_addr(args.controller, "--controller"),
-        vehicle=_udp_addr(args.vehicle, "--vehicle") if args.vehicle else None,
+        vehicle_side=vside if isinstance(vside, tuple) else ("127.0.0.1", 0),
+        controller=ctl if isinstance(ctl, tuple) else ("127.0.0.1", 0),
+        vehicle=vehicle,
         controller_side=(
-            _udp_addr(args.controller_side, "--controller-side")
+            _udp_addr(args.controller_side, "--controller-side", why)
             if args.controller_side
             else ("127.0.0.1", 0)
         ),
@@ -307,23 +383,48 @@ def faults(args: argparse.Namespace) -> int:
 
     async def run() -> dict[str, Any]:
         try:
-            await proxy.start()
-        except OSError as exc:
-            raise checks.UsageError(f"--listen {args.listen}: {exc.strerror or exc}") from None
-        local = proxy.controller_ep.local
-        LOG.info(
-            "profile %s (seed %d); vehicle side %s, controller %s from %s:%d; Ctrl-C to stop",
-            profile.name,
-            profile.seed,
-            args.listen,
-            args.controller,
-            local[0],
-            local[1],
-        )
-        return await proxy.run(args.duration)
+            await _open_proxy(args, proxy, relays)
+            local = proxy.controller_ep.local
+            LOG.info(
+                "profile %s (seed %d); vehicle side %s, controller %s; Ctrl-C to stop",
+                profile.name,
+                profile.seed,
+                _side(args.listen, relays.get("--listen")),
+                _side(args.controller, relays.get("--controller"), f" from {local[0]}:{local[1]}"),
+            )
+            rep = await proxy.run(args.duration)
+        finally:
+            for relay in relays.values():
+                relay.close()
+            proxy.close()
+        rep["streams"] = {flag: relay.report() for flag, relay in relays.items()}
+        return rep
 
     _serve(run, proxy.stop, args)
     return 0
+
+
+async def _open_proxy(args: argparse.Namespace, proxy: Any, relays: dict[str, Any]) -> None:
+    """Bind the proxy's sockets and open its stream sides: a relay's UDP port is the
+    proxy's vehicle or controller address, and the proxy's socket on that side its peer."""
+    flag, text = "--listen", args.listen
+    try:
+        if "--listen" in relays:
+            proxy.vehicle = await relays["--listen"].bind()
+        if "--controller" in relays:
+            proxy.controller = await relays["--controller"].bind()
+        await proxy.start()
+        if "--listen" in relays:
+            await relays["--listen"].connect(proxy.vehicle_ep.local)
+        if "--controller" in relays:
+            flag, text = "--controller", args.controller
+            await relays["--controller"].connect(proxy.controller_ep.local)
+    except OSError as exc:
+        raise checks.UsageError(f"{flag} {text}: {exc.strerror or exc}") from None
+
+
+def _side(text: str, relay: Any, udp_note: str = "") -> str:
+    return text + udp_note if relay is None else _stream_verb(relay.spec)
 
 
 # ---------------------------------------------------------------- fly, replay, demo

@@ -10,6 +10,7 @@ as MAVSDK reads it), ``tcp://HOST:PORT`` (connect), ``tcpin://HOST:PORT`` (liste
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Literal
 
@@ -95,6 +96,16 @@ def parse_link(text: str, what: str = "--connect") -> LinkSpec:
             raise ValueError(f"{what}: {text!r} sends or connects, so it needs a host")
         host = "0.0.0.0"
     return LinkSpec(kind, host=host, port=_port(port, what, t), text=text)
+
+
+def is_link_string(text: str) -> bool:
+    """Whether ``text`` is a connection string (a scheme, a device path) rather than a
+    bare HOST:PORT."""
+    t = text.strip()
+    if t.startswith("/") or re.fullmatch(r"COM\d+(,\d+)?", t, re.IGNORECASE):
+        return True
+    scheme, sep, _ = t.partition(":")
+    return bool(sep) and scheme.lower() in _ALIASES
 
 
 def parse_hostport(text: str, what: str) -> tuple[str, int]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -24,6 +25,10 @@ OnData = Callable[[bytes, Addr], None]
 STX_V1, STX_V2 = 0xFE, 0xFD
 MAX_FRAME = 280  # the longest MAVLink 2 frame (signed), so a kept tail stays short
 READ_SIZE = 4096
+# Bytes a stream may hold unsent (a peer that stops reading, a slow serial line): beyond
+# it a write is dropped whole and counted. Memory stays bounded, and stale setpoints are
+# not queued behind a link that cannot carry them (8 KB: 90 ms at 921600 baud).
+MAX_BACKLOG = 8192
 
 
 class Transport(Protocol):
@@ -38,6 +43,34 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+def scan_frames(buf: bytes) -> tuple[list[tuple[int, int]], int]:
+    """The (start, end) of every whole frame in ``buf``, and where its complete part ends
+    (after it: a frame still arriving). Bytes outside the spans are junk."""
+    spans: list[tuple[int, int]] = []
+    i, n = 0, len(buf)
+    cut = 0
+    while i < n:
+        b = buf[i]
+        if b == STX_V2:
+            if i + 3 > n:
+                break
+            end = i + 10 + buf[i + 1] + 2 + (13 if buf[i + 2] & 1 else 0)
+        elif b == STX_V1:
+            if i + 2 > n:
+                break
+            end = i + 6 + buf[i + 1] + 2
+        else:
+            i += 1
+            cut = i
+            continue
+        if end > n:
+            break
+        spans.append((i, end))
+        i = end
+        cut = i
+    return spans, cut
+
+
 class StreamFrames:
     """Cuts a byte stream at frame boundaries: what ``push`` returns is whole frames (and
     any junk between them, which the codec counts); a frame still arriving is kept."""
@@ -47,26 +80,7 @@ class StreamFrames:
 
     def push(self, data: bytes) -> bytes:
         buf = self.tail + data
-        i, n = 0, len(buf)
-        cut = 0
-        while i < n:
-            b = buf[i]
-            if b == STX_V2:
-                if i + 3 > n:
-                    break
-                end = i + 10 + buf[i + 1] + 2 + (13 if buf[i + 2] & 1 else 0)
-            elif b == STX_V1:
-                if i + 2 > n:
-                    break
-                end = i + 6 + buf[i + 1] + 2
-            else:
-                i += 1
-                cut = i
-                continue
-            if end > n:
-                break
-            i = end
-            cut = i
+        _, cut = scan_frames(buf)
         out, self.tail = buf[:cut], buf[cut:]
         if len(self.tail) > MAX_FRAME:  # no frame is this long: junk, pass it on
             out, self.tail = buf, b""
@@ -104,7 +118,7 @@ class UdpTransport:
         self.endpoint.close()
 
 
-class _StreamTransport:
+class StreamTransport:
     """Shared by TCP and serial: a reader task feeding whole frames to ``on_data``."""
 
     def __init__(self, spec: LinkSpec) -> None:
@@ -113,6 +127,11 @@ class _StreamTransport:
         self.peer: Addr = (str(spec), 0)
         self._writer: Any = None
         self._task: asyncio.Task[None] | None = None
+        self.dropped = 0  # writes dropped because the backlog was full
+        self.dropped_bytes = 0
+
+    async def open(self, on_data: OnData) -> None:
+        raise NotImplementedError
 
     def _start_reader(self, reader: asyncio.StreamReader, on_data: OnData) -> None:
         frames = StreamFrames()
@@ -122,6 +141,8 @@ class _StreamTransport:
                 data = await reader.read(READ_SIZE)
                 if not data:
                     LOG.warning("%s: the other end closed the connection", self.spec)
+                    if self._writer is not None:  # so that a listener takes the next client
+                        self._writer.close()
                     return
                 whole = frames.push(data)
                 if whole:
@@ -129,9 +150,21 @@ class _StreamTransport:
 
         self._task = asyncio.get_running_loop().create_task(pump())
 
+    def pending(self) -> int:
+        """Bytes written and not yet sent."""
+        w = self._writer
+        return 0 if w is None else int(w.transport.get_write_buffer_size())
+
+    def _room_for(self, data: bytes) -> bool:
+        if self.pending() + len(data) <= MAX_BACKLOG:
+            return True
+        self.dropped += 1
+        self.dropped_bytes += len(data)
+        return False
+
     def send(self, data: bytes, peer: Addr | None = None) -> None:
         w = self._writer
-        if w is not None and not w.is_closing():
+        if w is not None and not w.is_closing() and self._room_for(data):
             w.write(data)
 
     def close(self) -> None:
@@ -142,9 +175,9 @@ class _StreamTransport:
                 self._writer.close()
 
 
-class TcpTransport(_StreamTransport):
+class TcpTransport(StreamTransport):
     """TCP: ``tcp`` connects to its address (as mavlink-router or a PX4 SITL TCP port
-    expects); ``tcpin`` listens and takes the first client."""
+    expects); ``tcpin`` listens and serves one client at a time."""
 
     def __init__(self, spec: LinkSpec) -> None:
         super().__init__(spec)
@@ -159,7 +192,8 @@ class TcpTransport(_StreamTransport):
             return
 
         def client(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-            if self._writer is not None:  # one partner, as a serial line has
+            # one partner at a time, as a serial line has; the next once it has gone
+            if self._writer is not None and not self._writer.is_closing():
                 writer.close()
                 return
             self._writer = writer
@@ -182,21 +216,25 @@ class TcpTransport(_StreamTransport):
             self._server.close()
 
 
-class SerialTransport(_StreamTransport):
+class SerialTransport(StreamTransport):
     """A serial port (a companion computer's link to PX4's TELEM2) at its baud rate,
-    through pyserial, read when the loop sees the descriptor readable."""
+    through pyserial, read when the loop sees the descriptor readable. Writes go through
+    a buffer the loop empties when the port can take more: pyserial's own write blocks (or,
+    with a zero timeout, spins) while the line is full."""
 
     def __init__(self, spec: LinkSpec) -> None:
         super().__init__(spec)
         self._port: Any = None
+        self._out = bytearray()
 
     async def open(self, on_data: OnData) -> None:
         import serial
 
         try:
             self._port = serial.Serial(self.spec.device, self.spec.baud, timeout=0)
-        except serial.SerialException as exc:
-            raise OSError(str(exc)) from None
+        except serial.SerialException as exc:  # its text repeats the errno and the path
+            why = os.strerror(exc.errno) if isinstance(exc.errno, int) else str(exc)
+            raise OSError(exc.errno, f"cannot open {self.spec.device}: {why}") from None
         self.local = (self.spec.device, self.spec.baud)
         loop = asyncio.get_running_loop()
         frames = StreamFrames()
@@ -215,17 +253,43 @@ class SerialTransport(_StreamTransport):
 
         loop.add_reader(port.fileno(), readable)
 
+    def pending(self) -> int:
+        return len(self._out)
+
     def send(self, data: bytes, peer: Addr | None = None) -> None:
-        if self._port is not None:
-            try:
-                self._port.write(data)
-            except Exception as exc:
-                LOG.warning("%s: write failed: %s", self.spec, exc)
+        if self._port is None or not self._room_for(data):
+            return
+        waiting = bool(self._out)
+        self._out += data
+        if not waiting:
+            self._flush()
+
+    def _flush(self) -> None:
+        """Write what the port takes now (its descriptor is non-blocking, as pyserial
+        opens it); the rest when the loop sees it writable."""
+        fd = self._port.fileno()
+        loop = asyncio.get_running_loop()
+        try:
+            n = os.write(fd, self._out)
+        except BlockingIOError:
+            n = 0
+        except OSError as exc:  # the device went away
+            LOG.warning("%s: write failed: %s", self.spec, exc)
+            self._out.clear()
+            loop.remove_writer(fd)
+            return
+        del self._out[:n]
+        if self._out:
+            loop.add_writer(fd, self._flush)
+        else:
+            loop.remove_writer(fd)
 
     def close(self) -> None:
         if self._port is not None:
             with contextlib.suppress(Exception):
-                asyncio.get_running_loop().remove_reader(self._port.fileno())
+                loop = asyncio.get_running_loop()
+                loop.remove_reader(self._port.fileno())
+                loop.remove_writer(self._port.fileno())
             with contextlib.suppress(Exception):
                 self._port.close()
 
@@ -235,6 +299,13 @@ def transport_for(spec: LinkSpec, udp: UdpEndpoint | None = None) -> Transport:
     one that injects link faults)."""
     if spec.kind in ("udpin", "udpout"):
         return UdpTransport(spec, udp)
+    return stream_transport(spec)
+
+
+def stream_transport(spec: LinkSpec) -> StreamTransport:
+    """The transport of a stream connection string (tcp, tcpin, serial)."""
     if spec.kind in ("tcp", "tcpin"):
         return TcpTransport(spec)
-    return SerialTransport(spec)
+    if spec.kind == "serial":
+        return SerialTransport(spec)
+    raise ValueError(f"{spec.text or spec}: {spec.kind} is not a stream (tcp, tcpin, serial)")
