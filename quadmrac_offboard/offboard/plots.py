@@ -154,7 +154,7 @@ def theta_hat_figure(
             top.axhline(ideal, color=f"C{k}", ls="--", lw=0.8, label=rf"$\Theta$ {a} (ideal)")
     top.set_ylabel(r"$\hat\Theta$")
     top.grid(alpha=0.3)
-    top.legend(fontsize=7, ncol=2)
+    top.legend(loc="upper right", fontsize=7, ncol=2)  # "best" scans every point
     top.set_title(title)
     if bounds:
         low = axs[1]
@@ -169,7 +169,7 @@ def theta_hat_figure(
                 low.axhline(c2, color=f"C{k}", ls=":", lw=1.0, label=f"$c_2$ {a} = {c2:.3g}")
         low.set_ylabel(r"$|\tilde\Theta| = |\hat\Theta - \Theta|$")
         low.grid(alpha=0.3, which="both")
-        low.legend(fontsize=7, ncol=2)
+        low.legend(loc="upper right", fontsize=7, ncol=2)
     (axs[-1] if bounds else axs).set_xlabel(xlabel)
     return _save(fig, path, dpi)
 
