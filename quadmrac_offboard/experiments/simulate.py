@@ -17,6 +17,7 @@ import numpy as np
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.control.build import ControllerVectors, axis_bounds, controller_for
+from quadmrac_offboard.control.layout import P_LAW
 from quadmrac_offboard.control.reference import command_matrix
 from quadmrac_offboard.control.scoring import N_MT, RunMetrics, metrics_from_vector
 from quadmrac_offboard.control.trace import N_TRACE, TR_T, column, empty_rows
@@ -34,6 +35,7 @@ from quadmrac_offboard.experiments.kernel import (
     run_kernel,
     run_many,
 )
+from quadmrac_offboard.experiments.lane_kernel import LANES, lane_eligible, run_lanes
 from quadmrac_offboard.results import table
 from sim_bridge import rng as rng_mod
 from sim_bridge.disturbances import noise_model
@@ -208,13 +210,17 @@ def simulate_batch(
     cfgs: Sequence[ExperimentConfig],
     zeta_axis_scales: Sequence[Sequence[float]] | None = None,
     truth: bool = True,
+    lanes: bool = False,
 ) -> list[RunMetrics]:
     """Many runs in parallel (no traces), in the order given. Runs that share dt, duration
     and sampling go to the parallel kernel together (a kernel call takes one timing); each
     run draws from its own stream (seed, index) so results do not depend on threads.
     ``zeta_axis_scales``: one per config (see :func:`prepare`), default none. ``truth``
-    False skips the true-state norms (NaN then; kernel.TM_TRUTH says what that saves)."""
-    return [r.metrics for r in simulate_many(cfgs, zeta_axis_scales, truth=truth)]
+    False skips the true-state norms (NaN then; kernel.TM_TRUTH says what that saves).
+    ``lanes`` steps the runs that allow it LANES at a time across SIMD lanes
+    (experiments/lane_kernel.py: the plant's sine and cosine by a polynomial, metrics
+    equal to the scalar kernel's within 1e-12 of their scale); the rest as without."""
+    return [r.metrics for r in simulate_many(cfgs, zeta_axis_scales, truth=truth, lanes=lanes)]
 
 
 def simulate_many(
@@ -222,10 +228,12 @@ def simulate_many(
     zeta_axis_scales: Sequence[Sequence[float]] | None = None,
     traced: Sequence[bool] | None = None,
     truth: bool = True,
+    lanes: bool = False,
 ) -> list[RunResult]:
     """:func:`simulate_batch` with results: the runs flagged in ``traced`` are recorded
     (at their metrics.record_period_s) in the same parallel call, the others get an empty
-    trace. A traced run equals :func:`simulate` of its config, bit for bit."""
+    trace. A traced run equals :func:`simulate` of its config, bit for bit. ``lanes``: see
+    :func:`simulate_batch` (traced runs take the scalar kernel)."""
     if not cfgs:
         return []
     n = len(cfgs)
@@ -243,11 +251,30 @@ def simulate_many(
         groups.setdefault(key.tobytes() + bytes([flags[j]]), []).append(j)
     out: list[RunResult | None] = [None] * n
     for idx in groups.values():
-        group = _run_group([ris[j] for j in idx], flags[idx[0]], truth)
+        traced_group = flags[idx[0]]
+        if lanes and not traced_group:
+            group = _run_lane_groups([ris[j] for j in idx], truth)
+        else:
+            group = _run_group([ris[j] for j in idx], traced_group, truth)
         for j, (m, rec) in zip(idx, group, strict=True):
             c = ris[j].ctrl
             out[j] = RunResult(cfg=cfgs[j], metrics=m, trace=rec, bounds=bounds_of(cfgs[j], c))
     return [r for r in out if r is not None]
+
+
+def _stacked(ris: list[RunInputs]) -> tuple[np.ndarray, ...]:
+    """The per-run inputs of the batch kernels, stacked along a leading run axis: plant,
+    controller (axp, alt, theta0, theta_ideal), commands, noise model, initial state."""
+    return (
+        np.stack([r.pl for r in ris]),
+        np.stack([r.ctrl.axp for r in ris]),
+        np.stack([r.ctrl.alt for r in ris]),
+        np.stack([r.ctrl.theta0 for r in ris]),
+        np.stack([r.ctrl.theta_ideal for r in ris]),
+        np.stack([r.cp for r in ris]),
+        np.stack([r.nm for r in ris]),
+        np.stack([r.x0 for r in ris]),
+    )
 
 
 def _run_group(
@@ -265,21 +292,9 @@ def _run_group(
         tm[TM_RECORD_EVERY] = 0
     recs = np.full((n if traced else 1, n_rec, N_TRACE), np.nan)
     trace_of = np.arange(n) if traced else np.full(n, -1)
-    run_many(
-        np.stack([r.pl for r in ris]),
-        np.stack([r.ctrl.axp for r in ris]),
-        np.stack([r.ctrl.alt for r in ris]),
-        np.stack([r.ctrl.theta0 for r in ris]),
-        np.stack([r.ctrl.theta_ideal for r in ris]),
-        np.stack([r.cp for r in ris]),
-        np.stack([r.nm for r in ris]),
-        np.stack([r.x0 for r in ris]),
-        tm,
-        metrics,
-        np.stack([rng_mod.new_state(r.seed) for r in ris]),
-        recs,
-        trace_of,
-    )
+    rngs = np.stack([rng_mod.new_state(r.seed) for r in ris])
+    args = (*_stacked(ris), tm, metrics, rngs, recs, trace_of)
+    run_many(*args)
     out = []
     for j in range(n):
         m = metrics_from_vector(metrics[j], ris[j].ctrl.theta_ideal, r0.sample_period_s)
@@ -288,3 +303,59 @@ def _run_group(
             rec = rec[~np.isnan(rec[:, TR_T])]
         out.append((m, rec))
     return out
+
+
+def _run_lane_groups(ris: list[RunInputs], truth: bool) -> list[tuple[RunMetrics, np.ndarray]]:
+    """Untraced runs of one timing through the lane kernel where they allow it (same law
+    per axis within a lane group; the last group of a law padded with copies of its last
+    run, whose results are dropped), the others through :func:`_run_group`."""
+    out: list[tuple[RunMetrics, np.ndarray] | None] = [None] * len(ris)
+    by_law: dict[tuple[float, ...], list[int]] = {}
+    scalar: list[int] = []
+    for j, r in enumerate(ris):
+        if lane_eligible(r.pl, r.ctrl.axp):
+            by_law.setdefault(tuple(r.ctrl.axp[:, P_LAW]), []).append(j)
+        else:
+            scalar.append(j)
+    if scalar:
+        for j, res in zip(scalar, _run_group([ris[j] for j in scalar], False, truth), strict=True):
+            out[j] = res
+    lane_runs: list[int] = []
+    laws: list[tuple[float, ...]] = []
+    for law, idx in by_law.items():
+        pad = -len(idx) % LANES
+        lane_runs += idx + [idx[-1]] * pad
+        laws += [law] * ((len(idx) + pad) // LANES)
+    if lane_runs:
+        group = [ris[j] for j in lane_runs]
+        args = lane_arguments(group, laws, truth)
+        run_lanes(*args)
+        metrics = args[11]
+        period = group[0].sample_period_s
+        for q, j in enumerate(lane_runs):
+            if out[j] is None:
+                m = metrics_from_vector(metrics[q], ris[j].ctrl.theta_ideal, period)
+                out[j] = (m, empty_rows(0))
+    return [r for r in out if r is not None]
+
+
+def lane_arguments(
+    group: list[RunInputs], laws: list[tuple[float, ...]], truth: bool
+) -> tuple[Any, ...]:
+    """The arguments of lane_kernel.run_lanes for runs of one timing (a multiple of LANES,
+    group i with the update laws ``laws[i]``); its metrics array (all zeros) is the 12th."""
+    n = len(group)
+    tm = group[0].tm.copy()
+    tm[TM_TRUTH] = 1.0 if truth else 0.0
+    tm[TM_RECORD_EVERY] = 0
+    per_run = _stacked(group)
+    cps = per_run[5]
+    same_cp = np.array([bool(np.all(cps[a : a + LANES] == cps[a])) for a in range(0, n, LANES)])
+    return (
+        *per_run,
+        tm,
+        np.array(laws, dtype=float),
+        same_cp,
+        np.zeros((n, N_MT)),
+        np.stack([rng_mod.new_state(r.seed) for r in group]),
+    )

@@ -1,0 +1,82 @@
+"""What LLVM made of the lane kernel: packed (SIMD) against scalar float64 instructions
+per compiled function of quadmrac_offboard/experiments/lane_kernel.py (issue 23).
+
+Run: python benchmarks/lanes_asm.py  (compiles afresh into a temporary numba cache, since
+numba shows no assembly for cached code: a few minutes). Counts, per function, the AVX
+arithmetic on 4 doubles (vaddpd/vmulpd/... on ymm registers), the scalar arithmetic on one
+double (vaddsd/vmulsd/...), and libm calls.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import sys
+import tempfile
+
+os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="lanes_asm_")
+
+import numpy as np
+
+_ARITH = r"(add|sub|mul|div|sqrt|max|min|blendv|and|cmp\w*|fmadd\w*)"
+
+
+def counts(asm: str) -> tuple[int, int, int]:
+    """(packed ymm double ops, scalar double ops, sin/cos calls) in an assembly listing."""
+    packed = scalar = 0
+    for line in asm.splitlines():
+        op = line.strip().split(None, 1)
+        if not op:
+            continue
+        if re.fullmatch(rf"v{_ARITH}pd", op[0]) and "ymm" in line:
+            packed += 1
+        elif re.fullmatch(rf"v{_ARITH}sd", op[0]):
+            scalar += 1
+    calls = len(re.findall(r"call\w*\s+\S*(sin|cos)\b", asm))
+    return packed, scalar, calls
+
+
+def main() -> None:
+    from quadmrac_offboard.common.config import load_config
+    from quadmrac_offboard.experiments import lane_kernel as lk
+    from quadmrac_offboard.experiments.kernel import SCRATCH_SHAPE, WORK_SHAPE
+    from quadmrac_offboard.experiments.simulate import lane_arguments, prepare
+    from sim_bridge.disturbances import N_DR
+
+    cfg = load_config().replace(run__dt_s=0.001, run__control_period_s=0.001, run__duration_s=0.1)
+    ris = [prepare(cfg.replace(run__seed=s)) for s in range(lk.LANES)]
+    a = lane_arguments(ris, [tuple(ris[0].ctrl.axp[:, 7])], True)
+    lk.run_lane_group(
+        *a[:9],
+        a[9][0],
+        bool(a[10][0]),
+        a[11],
+        a[12],
+        np.zeros(lk.G_SIZE),
+        np.zeros((lk.LANES, N_DR)),
+        np.zeros(WORK_SHAPE),
+        np.zeros(SCRATCH_SHAPE),
+    )
+    print(f"LANES = {lk.LANES}; float64 arithmetic instructions per function")
+    print(f"{'function':<18} {'packed ymm':>10} {'scalar':>7} {'sin/cos calls':>13}")
+    for name in (
+        "_plant_lanes",
+        "_roll_lanes",
+        "_pitch_lanes",
+        "_yaw_lanes",
+        "_control_lanes",
+        "_track_lanes",
+        "_sample_lanes",
+        "run_lane_group",
+    ):
+        f = getattr(lk, name)
+        if not f.signatures:
+            print(f"{name:<18} (not compiled)")
+            continue
+        p, s, c = counts(f.inspect_asm(f.signatures[0]))
+        print(f"{name:<18} {p:>10} {s:>7} {c:>13}")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
