@@ -43,21 +43,31 @@ def main() -> None:
     simulate_batch(cfgs[:8])  # warm-up (JIT cache load)
     simulate_batch(cfgs[:8], lanes=True)
     times: dict[bool, list[float]] = {False: [], True: []}
+    cpu: dict[bool, list[float]] = {False: [], True: []}
     results = {}
+    print(f"load average at the start: {os.getloadavg()[0]:.2f}")
     for _ in range(a.repeat):
         for lanes in (False, True):
             t0 = time.perf_counter()
+            c0 = time.process_time()
             results[lanes] = simulate_batch(cfgs, lanes=lanes)
             times[lanes].append(time.perf_counter() - t0)
+            cpu[lanes].append(time.process_time() - c0)
     sim_s = a.runs * a.seconds
     med = {k: statistics.median(v) for k, v in times.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpu.items()}
     for lanes, name in ((False, "scalar kernel"), (True, "lane kernel  ")):
         ts = ", ".join(f"{t:.2f}" for t in times[lanes])
         print(
             f"{name} {a.runs} runs x {a.seconds:g} s at 1 kHz: median {med[lanes]:6.2f} s "
-            f"({sim_s / med[lanes]:8.0f} sim-s per wall-s; runs {ts} s)"
+            f"({sim_s / med[lanes]:8.0f} sim-s per wall-s; runs {ts} s); "
+            f"{med_cpu[lanes]:6.2f} CPU-s ({sim_s / med_cpu[lanes]:7.0f} sim-s per CPU-s)"
         )
-    print(f"ratio (scalar / lane time): {med[False] / med[True]:.2f}x")
+    print(
+        f"ratio (scalar / lane): {med[False] / med[True]:.2f}x wall, "
+        f"{med_cpu[False] / med_cpu[True]:.2f}x CPU"
+    )
+    print(f"load average at the end: {os.getloadavg()[0]:.2f}")
     worst, where = max_scaled_difference(results[False], results[True])
     print(f"largest difference over the metrics: {worst:.2e} of scale ({where})")
 

@@ -160,9 +160,9 @@ def test_lanes_diverged_runs_stop_as_the_scalar_kernel_does() -> None:
         assert a.t_end_s == pytest.approx(b.t_end_s, abs=0.0021)
 
 
-@pytest.mark.slow
 def test_lanes_equal_scalar_kernel_long_runs() -> None:
-    """bench_lanes.py's batch shape: 50 s at 1 kHz, 96 seeds, two laws and noise levels."""
+    """bench_lanes.py's run length: 50 s at 1 kHz, 96 runs (three laws, two noise models,
+    16 seeds each); a few seconds once compiled."""
     cfgs = [
         _base(50.0).replace(run__seed=s, **LAWS[law], **NOISE[noise])
         for law in ("emod", "smooth_deadzone", "projection")

@@ -8,19 +8,20 @@ into a blend), so a loop over lanes that inlines it becomes packed AVX2 code.
 Method (fdlibm's, without its branches):
 
 - Range reduction by Cody-Waite: n = round(x·2/π) by the 1.5·2⁵² trick (exact rounding
-  to nearest, no conversion to an integer), r = x - n·π/2 with π/2 split in three parts of
-  33 bits (P1, P2) and the rest (P3); n·P1 and n·P2 are exact for |n| < 2²⁰.
-- On r ∈ [-π/4, π/4]: fdlibm's minimax polynomials __kernel_sin (degree 13) and
-  __kernel_cos (degree 14, with its correction for the 1 - z/2 part); both are within
-  2⁻⁵⁸ of sin and cos on that interval.
+  to nearest, no conversion to an integer), x - n·π/2 with π/2 split in two parts of 33
+  bits (P1, P2) and the rest (P2T), kept as a head y0 and a tail y1 (fdlibm's second
+  reduction step, taken always); n·P1 and n·P2 are exact for |n| < 2²⁰.
+- On [-π/4, π/4]: fdlibm's minimax polynomials __kernel_sin (degree 13) and
+  __kernel_cos (degree 14, with its correction for the 1 - z/2 part), with the tail y1;
+  both are within 2⁻⁵⁸ of sin and cos on that interval.
 - The quadrant n mod 4 picks ±sin r or ±cos r.
 
-Measured error against glibc's sin and cos (tests/test_lane_math.py, 2·10⁶ points,
-seeded): at most 1 ulp of the result over |x| ≤ 4π (the plant's angles stay within a
-radian unless a run tumbles) and over |x| ≤ 2²⁰ (about 10⁶ rad); results are equal to
-libm's in more than 99 % of the points. Beyond |x| = 2²⁰·π/2 the reduction is no longer
+Measured error against libm's sin and cos (tests/test_lane_kernel.py, 200 000 seeded
+points per range): at most 1 ulp of the result over |x| ≤ 0.5, 4π (the plant's angles
+stay within a radian unless a run tumbles), 10³ and 2²⁰·π/2 (about 1.6·10⁶ rad), and
+equal to libm's result in 97 % of the points. Beyond 2²⁰·π/2 the reduction is no longer
 exact and the error grows (for such an angle the run has long diverged); NaN and ±Inf
-give NaN, as libm does.
+give NaN, as libm does; sin(-0.0) is +0.0.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ EXACT_REDUCTION_MAX = 2.0**20
 
 @njit(cache=True, inline="always")
 def sincos(x: float) -> tuple[float, float]:
-    """(sin x, cos x), branch-free; within 1 ulp of libm for |x| ≤ 2²⁰ (module docstring)."""
+    """(sin x, cos x), branch-free; within 1 ulp of libm for |x| ≤ 2²⁰·π/2 (module docstring)."""
     t = x * _TWO_OVER_PI + _ROUND
     n = t - _ROUND
     # x - n·π/2 as y0 + y1 (fdlibm's second reduction step, taken always)

@@ -9,8 +9,9 @@ plant's sines and cosines (the first RK4 stage, the altitude PID's tilt) are
 :func:`quadmrac_offboard.common.lane_math.sincos` instead of libm's: that is the only
 change of arithmetic against the scalar kernel, whose operations are otherwise repeated
 in the same order (no fastmath, no FMA contraction), so a run's metrics equal the scalar
-kernel's within 1e-12 relative (tests/test_lane_kernel.py checks it over seeds, laws and
-noise).
+kernel's within 1e-12 of their scale (experiments/lane_check.py; tests/test_lane_kernel.py
+checks it over seeds, laws and noise). The lane functions use numpy's error model (see
+``lane_hot``).
 
 Kept per run, in scalar code between the vector loops:
 - the random draws (the ziggurat's rejections branch per draw; each run draws its own
@@ -32,11 +33,13 @@ finite) and never freezes, so control_step_into's checks for those are not repea
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numba import njit, prange
 
-from quadmrac_offboard.common.jit import hot
+from quadmrac_offboard.common.jit import OPTIONS
 from quadmrac_offboard.common.lane_math import sincos
 from quadmrac_offboard.control.laws import LAW_PROJECTION, law_rate, leak_coefficient
 from quadmrac_offboard.control.layout import (
@@ -179,8 +182,22 @@ from sim_bridge.dynamics import (
 )
 from sim_bridge.stepping import draws_at
 
-# Runs per lane group: two AVX2 registers of float64 per quantity. Four (one register)
-# leaves the loop waiting on its own latency; measured in benchmarks/bench_lanes.py.
+F = TypeVar("F", bound=Callable[..., Any])
+# The hot kernels' options (common/jit.py) with numpy's error model: a float division
+# then has no zero check raising ZeroDivisionError, a branch per division that keeps LLVM
+# from vectorising the loop. A zero divisor gives inf/NaN here (the run then diverges)
+# where the scalar kernel would raise; none of the divisors can be 0 in a valid config
+# (1 + hΓσ|eᵀPB|, the clipped tilt, (1 - δ) e0 and ε θmax² of the laws).
+_lane_jit = njit(**OPTIONS, error_model="numpy")
+
+
+def lane_hot(fn: F) -> F:
+    """Compile a lane kernel (typed for mypy as the function it wraps)."""
+    return cast(F, _lane_jit(fn))
+
+
+# Runs per lane group: two AVX2 registers of float64 per quantity, so each loop has two
+# independent dependency chains (the step is a long chain). 4 was not measured against 8.
 LANES = 8
 
 # Rows of g (each LANES wide).
@@ -273,7 +290,7 @@ def _rotor_w(g: np.ndarray, j: int, fi: float) -> float:
     return math.sqrt(w2)
 
 
-@hot
+@lane_hot
 def _plant_lanes(g: np.ndarray, dt: float) -> None:
     """dynamics._rk4_held_forces + rk4_step's ground for every lane; a lane whose stage
     increment leaves the series' range is flagged in G_REDO (redone by the caller)."""
@@ -471,28 +488,28 @@ def _axis_law_of(g: np.ndarray, axis: int, law: int, rc: int, dt: float) -> None
         _axis_law(g, axis, 6, rc, dt)
 
 
-@hot
+@lane_hot
 def _roll_lanes(g: np.ndarray, law: int, dt: float) -> None:
     """The roll axis of every lane (one function per axis: its rows are constants)."""
     _axis_front(g, 0, G_MEAS + 0, G_MEAS + 1, G_R + 0)
     _axis_law_of(g, 0, law, G_R + 0, dt)
 
 
-@hot
+@lane_hot
 def _pitch_lanes(g: np.ndarray, law: int, dt: float) -> None:
     """The pitch axis of every lane."""
     _axis_front(g, 1, G_MEAS + 2, G_MEAS + 3, G_R + 1)
     _axis_law_of(g, 1, law, G_R + 1, dt)
 
 
-@hot
+@lane_hot
 def _yaw_lanes(g: np.ndarray, law: int, dt: float) -> None:
     """The yaw axis of every lane (its angle: the unwrapped yaw of the state)."""
     _axis_front(g, 2, G_ST + S_YAW_UNWRAP, G_MEAS + 5, G_R + 2)
     _axis_law_of(g, 2, law, G_R + 2, dt)
 
 
-@hot
+@lane_hot
 def _control_lanes(g: np.ndarray, laws: np.ndarray, dt: float) -> None:
     """control_step_into for every lane (an adapting step on a good sample)."""
     W = LANES
@@ -547,41 +564,86 @@ def _control_lanes(g: np.ndarray, laws: np.ndarray, dt: float) -> None:
         g[(G_DIAG + D_F_RAW) * W + j] = f_raw
 
 
-@hot
+@njit(cache=True, inline="always")
+def _track_axis(g: np.ndarray, i: int) -> None:
+    """scoring.track_theta_peak and track_extended of axis i (a constant where inlined:
+    the rows' offsets are then constants LLVM can tell apart)."""
+    W = LANES
+    for j in range(W):
+        th = g[(G_DIAG + N_DA * i + D_THETA) * W + j]
+        a = abs(th)
+        mp = (G_MT + MT_MAX_THETA_ABS + i) * W + j
+        g[mp] = a if a > g[mp] else g[mp]
+        v = g[(G_ST + S_THETA + i) * W + j]
+        lo = (G_MT + MT_EXT_MIN + N_EXT * i + 3) * W + j
+        hi = (G_MT + MT_EXT_MAX + N_EXT * i + 3) * W + j
+        g[lo] = v if v < g[lo] else g[lo]
+        g[hi] = v if v > g[hi] else g[hi]
+
+
+@lane_hot
 def _track_lanes(g: np.ndarray) -> None:
     """scoring.track_theta_peak and track_extended (the paper's axes: only Θ̂ moves)."""
+    _track_axis(g, 0)
+    _track_axis(g, 1)
+    _track_axis(g, 2)
+
+
+@njit(cache=True, inline="always")
+def _sample_axis(g: np.ndarray, i: int, past_sup: bool) -> None:
+    """accumulate_sample's sums and sup norms of axis i."""
     W = LANES
-    for i in range(3):
-        for j in range(W):
-            th = g[(G_DIAG + N_DA * i + D_THETA) * W + j]
-            a = abs(th)
-            mp = (G_MT + MT_MAX_THETA_ABS + i) * W + j
-            g[mp] = a if a > g[mp] else g[mp]
-            v = g[(G_ST + S_THETA + i) * W + j]
-            lo = (G_MT + MT_EXT_MIN + N_EXT * i + 3) * W + j
-            hi = (G_MT + MT_EXT_MAX + N_EXT * i + 3) * W + j
-            g[lo] = v if v < g[lo] else g[lo]
-            g[hi] = v if v > g[hi] else g[hi]
+    for j in range(W):
+        en = g[(G_DIAG + N_DA * i + D_ENORM) * W + j]
+        th = g[(G_DIAG + N_DA * i + D_THETA) * W + j] - g[(G_TI + i) * W + j]
+        g[(G_MT + MT_SUM_E2 + i) * W + j] += en * en
+        g[(G_MT + MT_SUM_TH2 + i) * W + j] += th * th
+        se = (G_MT + MT_SUP_E + i) * W + j
+        g[se] = en if (past_sup and en > g[se]) else g[se]
+        st = (G_MT + MT_SUP_TH + i) * W + j
+        a = abs(th)
+        g[st] = a if (past_sup and a > g[st]) else g[st]
 
 
-@hot
+@njit(cache=True, inline="always")
+def _truth_axis(g: np.ndarray, i: int, past_sup: bool) -> None:
+    """accumulate_truth of axis i."""
+    W = LANES
+    b = G_DIAG + N_DA * i
+    for j in range(W):
+        t0 = g[(G_X + 2 * i) * W + j] - g[(b + D_XM0) * W + j]
+        t1 = g[(G_X + 2 * i + 1) * W + j] - g[(b + D_XM1) * W + j]
+        et2 = t0 * t0 + t1 * t1
+        g[(G_MT + MT_SUM_ET2 + i) * W + j] += et2
+        g[(G_MT + MT_SUM_ET_ANG2 + i) * W + j] += t0 * t0
+        sp = (G_MT + MT_SUP_ET + i) * W + j
+        g[sp] = et2 if (past_sup and et2 > g[sp]) else g[sp]
+        n0 = g[(G_MEAS + 2 * i) * W + j] - g[(G_X + 2 * i) * W + j]
+        n1 = g[(G_MEAS + 2 * i + 1) * W + j] - g[(G_X + 2 * i + 1) * W + j]
+        g[(G_MT + MT_SUM_N2 + i) * W + j] += n0 * n0 + n1 * n1
+        un = g[(b + D_UNOM) * W + j]
+        ua = g[(b + D_UAD) * W + j]
+        g[(G_MT + MT_SUM_UNOM2 + i) * W + j] += un * un
+        g[(G_MT + MT_SUM_UAD2 + i) * W + j] += ua * ua
+        g[(G_MT + MT_SUM_ABS_EPB + i) * W + j] += abs(g[(b + D_EPB) * W + j])
+        ph = g[(b + D_PHI) * W + j]
+        g[(G_MT + MT_SUM_PHI2 + i) * W + j] += ph * ph
+        mu = g[(b + D_MU) * W + j]
+        g[(G_MT + MT_SUM_MU + i) * W + j] += mu
+        g[(G_MT + MT_N_MU_OFF + i) * W + j] += 1.0 if mu <= 0.0 else 0.0
+        g[(G_MT + MT_N_MU_FULL + i) * W + j] += 1.0 if (mu > 0.0 and mu >= 1.0) else 0.0
+
+
+@lane_hot
 def _sample_lanes(g: np.ndarray, past_sup: bool, truth_on: bool) -> None:
-    """scoring.accumulate_sample (and accumulate_truth when ``truth_on``) for every lane."""
+    """scoring.accumulate_sample (and accumulate_truth when ``truth_on``) for every lane,
+    in its order of accumulation (each sum sees the same additions)."""
     W = LANES
     for j in range(W):
         g[(G_MT + MT_N) * W + j] += 1.0
-    for i in range(3):
-        for j in range(W):
-            en = g[(G_DIAG + N_DA * i + D_ENORM) * W + j]
-            th = g[(G_DIAG + N_DA * i + D_THETA) * W + j] - g[(G_TI + i) * W + j]
-            g[(G_MT + MT_SUM_E2 + i) * W + j] += en * en
-            g[(G_MT + MT_SUM_TH2 + i) * W + j] += th * th
-            if past_sup:
-                se = (G_MT + MT_SUP_E + i) * W + j
-                g[se] = en if en > g[se] else g[se]
-                st = (G_MT + MT_SUP_TH + i) * W + j
-                a = abs(th)
-                g[st] = a if a > g[st] else g[st]
+    _sample_axis(g, 0, past_sup)
+    _sample_axis(g, 1, past_sup)
+    _sample_axis(g, 2, past_sup)
     for j in range(W):
         ez = g[(G_R + R_Z) * W + j] - g[(G_X + X_Z) * W + j]
         g[(G_MT + MT_ALT_SUM_E2) * W + j] += ez * ez
@@ -589,34 +651,12 @@ def _sample_lanes(g: np.ndarray, past_sup: bool, truth_on: bool) -> None:
         return
     for j in range(W):
         g[(G_MT + MT_N_TRUTH) * W + j] += 1.0
-    for i in range(3):
-        b = G_DIAG + N_DA * i
-        for j in range(W):
-            t0 = g[(G_X + 2 * i) * W + j] - g[(b + D_XM0) * W + j]
-            t1 = g[(G_X + 2 * i + 1) * W + j] - g[(b + D_XM1) * W + j]
-            et2 = t0 * t0 + t1 * t1
-            g[(G_MT + MT_SUM_ET2 + i) * W + j] += et2
-            g[(G_MT + MT_SUM_ET_ANG2 + i) * W + j] += t0 * t0
-            if past_sup:
-                sp = (G_MT + MT_SUP_ET + i) * W + j
-                g[sp] = et2 if et2 > g[sp] else g[sp]
-            n0 = g[(G_MEAS + 2 * i) * W + j] - g[(G_X + 2 * i) * W + j]
-            n1 = g[(G_MEAS + 2 * i + 1) * W + j] - g[(G_X + 2 * i + 1) * W + j]
-            g[(G_MT + MT_SUM_N2 + i) * W + j] += n0 * n0 + n1 * n1
-            un = g[(b + D_UNOM) * W + j]
-            ua = g[(b + D_UAD) * W + j]
-            g[(G_MT + MT_SUM_UNOM2 + i) * W + j] += un * un
-            g[(G_MT + MT_SUM_UAD2 + i) * W + j] += ua * ua
-            g[(G_MT + MT_SUM_ABS_EPB + i) * W + j] += abs(g[(b + D_EPB) * W + j])
-            ph = g[(b + D_PHI) * W + j]
-            g[(G_MT + MT_SUM_PHI2 + i) * W + j] += ph * ph
-            mu = g[(b + D_MU) * W + j]
-            g[(G_MT + MT_SUM_MU + i) * W + j] += mu
-            g[(G_MT + MT_N_MU_OFF + i) * W + j] += 1.0 if mu <= 0.0 else 0.0
-            g[(G_MT + MT_N_MU_FULL + i) * W + j] += 1.0 if (mu > 0.0 and mu >= 1.0) else 0.0
+    _truth_axis(g, 0, past_sup)
+    _truth_axis(g, 1, past_sup)
+    _truth_axis(g, 2, past_sup)
 
 
-@hot
+@lane_hot
 def run_lane_group(
     pl: np.ndarray,
     axp: np.ndarray,
