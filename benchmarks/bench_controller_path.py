@@ -1,0 +1,197 @@
+"""The controller's Python work per control period, as `quadmrac demo` flies it.
+
+    python benchmarks/bench_controller_path.py [--seconds 20] [--runs 3] [--no-profile]
+        [--baseline DIR]
+
+A real FlyApp (configs/demo.toml, actuator output, --tlog and --trace to a temporary
+directory, as the demo's `quadmrac fly` runs) is driven against the simulated vehicle's
+own logic (sim_bridge's Autopilot and the paper's plant) on the vehicle's clock, in one
+process without sockets: each turn the vehicle's messages are packed and batched into
+datagrams as its server sends them, handed to ``FlyApp._from_vehicle`` (decode -> session
+-> step -> setpoint -> pack -> tlog -> the transport's ``send``, here a list), and the
+controller's frames are decoded and handled by the vehicle, which then advances one
+control period (the lockstep clock).
+
+Measured: the CPU time of the calls into the controller per period of the in-flight phase
+(``time.thread_time_ns``, so the other developers' processes on the machine do not count;
+the vehicle's own work is outside the timed calls), median and p99 in µs; then a cProfile
+of the same calls (tottime, top 15), in a second flight so the profiler's cost does not
+enter the timings.
+
+``--baseline DIR``: the same measurement of another checkout (``git archive main | tar -x
+-C DIR``), run in a subprocess, alternating with this tree's run after run, so both see the
+same load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import cProfile
+import io
+import json
+import os
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+VEHICLE_ADDR = ("127.0.0.1", 14580)
+
+
+class CaptureTransport:
+    """Stands in for the UDP transport: what the controller sends is kept, in order."""
+
+    def __init__(self) -> None:
+        self.sent: list[bytes] = []
+
+    def send(self, data: bytes, peer: Any = None) -> None:
+        self.sent.append(data)
+
+    def close(self) -> None:
+        pass
+
+
+def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
+    """One demo flight; the controller's CPU ns per in-flight period."""
+    from quadmrac_offboard.common.codec import MavCodec
+    from quadmrac_offboard.common.config import bundled_config_path, load_config
+    from quadmrac_offboard.offboard.app import FlyApp
+    from quadmrac_offboard.offboard.session import Phase
+    from sim_bridge.autopilot import Autopilot
+    from sim_bridge.plant_backend import PaperPlant
+    from sim_bridge.server import batch_frames, warm_up
+
+    cfg = load_config(bundled_config_path("demo.toml"))
+    plant = PaperPlant(cfg)
+    warm_up(plant)
+    ap = Autopilot(cfg, plant)
+    vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+    period = round(cfg.run.control_period_s / ap.dt)
+    per_period: list[int] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp)
+        app = FlyApp(
+            cfg,
+            connect="udpout:127.0.0.1:14580",  # a stream peer: no address to learn
+            tlog=out / "controller.tlog",
+            duration_s=seconds,
+            progress=False,
+            trace=out / "trace.csv",
+            keep_trace=False,  # as `quadmrac fly --trace` runs
+        )
+        cap = CaptureTransport()
+        app.transport = cap  # type: ignore[assignment]
+        s = app.session
+        s.start(time.monotonic())
+        clock = time.thread_time_ns
+        while not s.finished and ap.now < seconds + 60.0:
+            msgs, ap.outbox = ap.outbox, []
+            datagrams = [d for d, _ in batch_frames([vc.pack(m) for m in msgs])]
+            flying = s.phase == Phase.FLY
+            spent = 0
+            for d in datagrams:
+                if profiler is not None and flying:
+                    profiler.enable()
+                t0 = clock()
+                app._from_vehicle(d, VEHICLE_ADDR)
+                spent += clock() - t0
+                if profiler is not None and flying:
+                    profiler.disable()
+            if flying and s.phase == Phase.FLY and datagrams:
+                per_period.append(spent)
+            for raw in cap.sent:
+                for f in vc.feed(raw):
+                    ap.handle(f)
+            cap.sent.clear()
+            ap.advance(period)
+        if app._timer is not None:
+            app._timer.cancel()
+        app.trace_writer.close()  # type: ignore[union-attr]
+        app.tlog.close()  # type: ignore[union-attr]
+        if s.error:
+            raise SystemExit(f"the flight failed: {s.error}")
+    return per_period
+
+
+def flight(seconds: float, profiler: cProfile.Profile | None = None) -> list[int]:
+    async def main() -> list[int]:  # FlyApp arms its timer on the running loop
+        return _flight(seconds, profiler)
+
+    return asyncio.run(main())
+
+
+def p99(xs: list[float]) -> float:
+    return statistics.quantiles(xs, n=100)[98]
+
+
+def measure(seconds: float) -> dict[str, float]:
+    ns = flight(seconds)
+    us = [x / 1000.0 for x in ns]
+    return {"median_us": statistics.median(us), "p99_us": p99(us), "periods": len(us)}
+
+
+def profile_top(seconds: float, top: int = 15) -> str:
+    pr = cProfile.Profile()
+    flight(seconds, pr)
+    buf = io.StringIO()
+    pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(top)
+    return buf.getvalue()
+
+
+def _baseline(dirpath: str, seconds: float) -> dict[str, float]:
+    env = dict(os.environ, PYTHONPATH=dirpath)
+    r = subprocess.run(
+        [sys.executable, __file__, "--seconds", str(seconds), "--json"],
+        cwd=dirpath,
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return dict(json.loads(r.stdout.strip().splitlines()[-1]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=20.0, help="flight length (vehicle s)")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--no-profile", action="store_true")
+    ap.add_argument("--baseline", help="another checkout to measure alongside, in turn")
+    ap.add_argument("--json", action="store_true", help="one run, its figures as JSON")
+    args = ap.parse_args()
+    if args.json:
+        print(json.dumps(measure(args.seconds)))
+        return
+    import numba
+
+    print(
+        f"Python {sys.version.split()[0]}, numba {numba.__version__}; "
+        f"{args.seconds:g} s flights (demo.toml, actuator output, tlog + trace)"
+    )
+    runs: dict[str, list[dict[str, float]]] = {"this tree": []}
+    if args.baseline:
+        runs["baseline"] = []
+    for _ in range(args.runs):
+        if args.baseline:
+            runs["baseline"].append(_baseline(args.baseline, args.seconds))
+        runs["this tree"].append(measure(args.seconds))
+    for name, rs in runs.items():
+        med = statistics.median(r["median_us"] for r in rs)
+        tail = statistics.median(r["p99_us"] for r in rs)
+        each = ", ".join(f"{r['median_us']:.1f}" for r in rs)
+        print(
+            f"{name:10}: controller CPU per period: median {med:.1f} µs, p99 {tail:.1f} µs "
+            f"(medians of {len(rs)} runs of {int(rs[0]['periods'])} periods; runs: {each})"
+        )
+    if not args.no_profile:
+        print("\ncProfile of the in-flight calls (tottime):")
+        print(profile_top(args.seconds))
+
+
+if __name__ == "__main__":
+    main()
