@@ -51,6 +51,15 @@ class TraceWriter:
         if len(self._block) >= self.BLOCK:
             self.flush()
 
+    def append_block(self, rows: np.ndarray) -> None:
+        """Rows of a flight record's block, written at once (the same text as appending
+        them one by one: each row is formatted on its own)."""
+        self.flush()
+        if len(rows):
+            self._fh.write(b"".join(rows_text(rows)).decode("ascii"))
+            self.rows += len(rows)
+            self._fh.flush()
+
     def flush(self) -> None:
         if self._block:
             self._fh.write(b"".join(rows_text(np.vstack(self._block))).decode("ascii"))

@@ -57,3 +57,37 @@ def test_pack_is_byte_identical_to_pymavlink() -> None:
             want = bytes(cls(*args).pack(ref))
             ref.seq = (ref.seq + 1) % 256
             assert got == want, cls.msgname
+
+
+def test_light_telemetry_gives_the_same_fields_and_counts() -> None:
+    """A light codec decodes ATTITUDE and LOCAL_POSITION_NED to named tuples of the fields
+    pymavlink decodes (trailing zeros truncated or not); a frame with a bad CRC, a signed
+    one, or another message takes the general path and is counted the same way."""
+    rnd = random.Random(3)
+    tx, heavy, light = MavCodec(1, 1), MavCodec(2, 2), MavCodec(2, 2, light=True)
+    for cls in (mav.MAVLink_attitude_message, mav.MAVLink_local_position_ned_message):
+        for k in range(20):
+            args = random_args(cls, rnd)
+            if k % 4 == 0:
+                args[1:] = [0.0] * (len(args) - 1)  # payload truncated to its first field
+            raw = tx.pack(cls(*args))
+            (a,), (b,) = heavy.feed(raw), light.feed(raw)
+            assert b.msg.get_type() == a.msg.get_type() == cls.msgname
+            assert b.msg._asdict() == {n: getattr(a.msg, n) for n in cls.fieldnames}
+            assert (b.raw, b.sysid, b.compid, b.msgid, b.version, b.signed) == (
+                a.raw,
+                a.sysid,
+                a.compid,
+                a.msgid,
+                a.version,
+                a.signed,
+            )
+    raw = bytearray(tx.pack(mav.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)))
+    raw[12] ^= 0xFF  # payload byte: the CRC no longer matches
+    hb = tx.pack(mav.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))
+    for c in (heavy, light):
+        c.rejects.clear()
+        frames = c.feed(bytes(raw) + hb)
+        assert [f.msg.get_type() for f in frames] == ["HEARTBEAT"]
+    assert light.rejects == heavy.rejects == {"bad CRC": 1}
+    assert light.rx_frames == heavy.rx_frames

@@ -16,9 +16,8 @@ import hashlib
 import math
 import struct
 import time
-from collections import Counter
-from dataclasses import dataclass
-from typing import Any
+from collections import Counter, namedtuple
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -34,9 +33,10 @@ SIGNING_EPOCH_S = 1420070400.0
 _CRC_EXTRA: dict[int, int] = {mid: cls.crc_extra for mid, cls in mavlink.mavlink_map.items()}
 
 
-@dataclass(frozen=True)
-class Frame:
-    """One decoded frame: the message, who sent it and the raw bytes (for tlogs)."""
+class Frame(NamedTuple):
+    """One decoded frame: the message, who sent it and the raw bytes (for tlogs). A named
+    tuple: immutable, and built at a quarter of a frozen dataclass's cost (one per frame of
+    a 250 Hz stream)."""
 
     msg: Any
     raw: bytes
@@ -73,6 +73,32 @@ def frame_crc(frame: bytes | bytearray, header_len: int, payload_len: int, msgid
         return -1
     crc = x25(frame[1 : header_len + payload_len])
     return x25(bytes((extra,)), crc)
+
+
+def _light_class(cls: Any) -> Any:
+    """A named tuple standing in for a pymavlink message class: the fields in wire order
+    (what ``unpack`` returns), ``get_type()`` and the class's name and id. Built from the
+    tuple in one C call, where the pymavlink object costs about thirty attribute stores."""
+    name = cls.msgname
+
+    def get_type(self: Any) -> str:
+        return str(name)
+
+    def get_msgId(self: Any) -> int:  # pymavlink's name
+        return int(cls.id)
+
+    base = namedtuple(f"Light{cls.__name__}", cls.ordered_fieldnames)  # type: ignore[misc]
+    ns = {"__slots__": (), "msgname": name, "id": cls.id, "get_type": get_type}
+    ns["get_msgId"] = get_msgId
+    return type(base.__name__, (base,), ns)
+
+
+# Telemetry a controller reads every period, decoded without pymavlink (MavCodec's
+# ``light``): msgid -> (payload struct, CRC_EXTRA as a byte, the light class).
+_LIGHT: dict[int, tuple[struct.Struct, bytes, Any]] = {
+    cls.id: (struct.Struct(cls.unpacker.format), bytes((cls.crc_extra,)), _light_class(cls))
+    for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_local_position_ned_message)
+}
 
 
 def split_frames(data: bytes | bytearray, rejects: Counter[str]) -> list[tuple[int, int]]:
@@ -195,6 +221,7 @@ class MavCodec:
         *,
         signing: Signing | None = None,
         require_signed: bool = False,
+        light: bool = False,
     ) -> None:
         self.sysid = sysid
         self.compid = compid
@@ -214,31 +241,56 @@ class MavCodec:
         self.rx_frames = 0
         self.tx_frames = 0
         self.tx_bytes = 0
+        # light: ATTITUDE and LOCAL_POSITION_NED (unsigned MAVLink 2, good CRC) decode to
+        # named tuples of their fields instead of pymavlink objects (a controller reads
+        # only the fields); anything else, or anything amiss, takes the general path,
+        # which counts it. Off for signed links: their frames need the signature checked.
+        self._light = _LIGHT if light and signing is None else None
 
     @property
     def mav(self) -> Any:
         """The pymavlink object whose ``*_encode`` methods build messages."""
         return self._tx
 
-    def feed(self, data: bytes | bytearray, wanted: frozenset[int] | None = None) -> list[Frame]:
+    def feed(
+        self,
+        data: bytes | bytearray,
+        wanted: frozenset[int] | None = None,
+        spans: list[tuple[int, int]] | None = None,
+    ) -> list[Frame]:
         """Decode every good frame in a datagram (or tlog record); count the rest. With
         ``wanted``, frames of other message ids are counted under "not wanted" and not
-        decoded (a controller needs two of a PX4's dozen streams)."""
+        decoded (a controller needs two of a PX4's dozen streams). ``spans``: the frames
+        as :meth:`split` found them (a caller that logs them has split the data)."""
         out: list[Frame] = []
-        for start, end in split_frames(data, self.rejects):
+        light = self._light
+        for start, end in self.split(data) if spans is None else spans:
+            v2 = data[start] == STX_V2
             if wanted is not None:
                 mid = (
                     data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16)
-                    if data[start] == STX_V2
+                    if v2
                     else data[start + 5]
                 )
                 if mid not in wanted:
                     self.skipped += 1
                     continue
+            if light is not None and v2 and data[start + 2] == 0:
+                spec = light.get(data[start + 7] | (data[start + 8] << 8) | (data[start + 9] << 16))
+                if spec is not None:
+                    f = _light_frame(data[start:end], spec)
+                    if f is not None:
+                        self.rx_frames += 1
+                        out.append(f)
+                        continue
             f = self.decode_frame(data[start:end])
             if f is not None:
                 out.append(f)
         return out
+
+    def split(self, data: bytes | bytearray) -> list[tuple[int, int]]:
+        """The (start, end) of the frames in ``data``; what is not a frame is counted."""
+        return split_frames(data, self.rejects)
 
     def decode_frame(self, raw: bytes | bytearray, crc_checked: bool = False) -> Frame | None:
         """One frame (already sliced by its length) -> Frame, or None with a counted reason.
@@ -304,27 +356,19 @@ class MavCodec:
 
     def _pack(self, msg: Any) -> bytes:
         """Unsigned MAVLink 2 frames of messages without char[] fields are built here (the
-        same bytes as pymavlink's packer, tests/test_codec.py, at a third of its cost); the
-        rest, and every signed frame, go through pymavlink."""
-        names = None if self.signing is not None else _pack_plan(msg)
-        if names is None:
+        same bytes as pymavlink's packer, tests/test_codec.py, at a fraction of its cost);
+        the rest, and every signed frame, go through pymavlink."""
+        plan = None if self.signing is not None else _pack_plan(msg)
+        if plan is None:
             if self.signing is not None:
                 # pymavlink adds 1 (10 µs) per frame; the clock must follow the wall clock
                 # or a peer started later finds our stream a minute stale.
                 self._tx.signing.timestamp = self.signing.next_timestamp()
             buf = bytes(msg.pack(self._tx))
         else:
-            vals: list[Any] = []
-            for name, n in names:
-                v = getattr(msg, name)
-                if n:
-                    vals.extend(v)
-                else:
-                    vals.append(v)
-            payload = msg.unpacker.pack(*vals).rstrip(b"\0") or b"\0"
-            mid = type(msg).id  # not msg.id: some messages have a field named id
-            head = struct.pack(
-                "<BBBBBBBHB",
+            fields, payload_st, extra, mid = plan
+            payload = payload_st.pack(*fields(msg)).rstrip(b"\0") or b"\0"
+            head = _HEAD.pack(
                 STX_V2,
                 len(payload),
                 0,
@@ -335,12 +379,36 @@ class MavCodec:
                 mid & 0xFFFF,
                 mid >> 16,
             )
-            crc = x25(bytes((msg.crc_extra,)), x25(head[1:] + payload))
-            buf = head + payload + struct.pack("<H", crc)
+            body = head + payload
+            buf = body + _CRC.pack(_crc(body[1:] + extra))
         self._tx.seq = (self._tx.seq + 1) % 256
         self.tx_frames += 1
         self.tx_bytes += len(buf)
         return buf
+
+
+_HEAD = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+
+
+def _light_frame(raw: bytes | bytearray, spec: tuple[struct.Struct, bytes, Any]) -> Frame | None:
+    """An unsigned MAVLink 2 frame of a light class, or None if its CRC is wrong (the
+    general path then counts it)."""
+    st, extra, cls = spec
+    raw = bytes(raw)
+    end = HEADER_V2 + raw[1]
+    if _crc(raw[1:end] + extra) != raw[end] | (raw[end + 1] << 8):
+        return None
+    pl = raw[HEADER_V2:end]
+    if len(pl) < st.size:
+        pl = pl.ljust(st.size, b"\0")  # MAVLink 2 truncates trailing zeros
+    msg = cls._make(st.unpack_from(pl))
+    return Frame(msg, raw, raw[5], raw[6], raw[7] | (raw[8] << 8) | (raw[9] << 16), 2, False)
+
+
+def _crc(data: bytes) -> int:
+    """x25 of bytes already holding CRC_EXTRA at their end (one call, no copies)."""
+    return int(_mcrf4xx(data, 0xFFFF)) if _mcrf4xx is not None else x25(data)
 
 
 _INT_RANGES = {
@@ -435,22 +503,43 @@ def _plan(cls: Any) -> tuple[Any, int, list[int] | None, list[tuple[int, int]], 
     return cls, cls.unpacker.size, flat, groups, str_idx
 
 
-_PACK_PLANS: dict[int, list[tuple[str, int]] | None] = {}
+# msgid -> (the wire-order field values of a message as one flat tuple, the payload's
+# struct, CRC_EXTRA as a byte, msgid), or None for messages with char[] fields.
+_PackPlan = tuple[Any, struct.Struct, bytes, int]
+_PACK_PLANS: dict[int, _PackPlan | None] = {}
 
 
-def _pack_plan(msg: Any) -> list[tuple[str, int]] | None:
-    """(attribute, array length or 0) in wire order, or None for messages with char[]
-    fields (pymavlink packs their raw byte strings its own way)."""
-    mid = type(msg).id
-    if mid in _PACK_PLANS:
-        return _PACK_PLANS[mid]
+def _pack_plan(msg: Any) -> _PackPlan | None:
+    """The pack plan of ``msg``'s class (worked out on its first message), or None for
+    messages with char[] fields (pymavlink packs their raw byte strings its own way)."""
     cls = type(msg)
-    if "char" in cls.fieldtypes:
-        plan = None
-    else:
-        plan = [(name, cls.array_lengths[i]) for i, name in enumerate(cls.ordered_fieldnames)]
+    mid = cls.id  # not msg.id: some messages have a field named id
+    try:
+        return _PACK_PLANS[mid]
+    except KeyError:
+        pass
+    plan: _PackPlan | None = None
+    if "char" not in cls.fieldtypes:
+        plan = (
+            _field_getter(cls),
+            struct.Struct(cls.unpacker.format),
+            bytes((cls.crc_extra,)),
+            mid,
+        )
     _PACK_PLANS[mid] = plan
     return plan
+
+
+def _field_getter(cls: Any) -> Any:
+    """``lambda m: (m.a, *m.arr, m.b, ...)`` in wire order, compiled once per class: one
+    call where a loop over the fields would take a getattr and an append each. The names
+    are pymavlink's generated field names (identifiers, checked)."""
+    parts = []
+    for i, name in enumerate(cls.ordered_fieldnames):
+        if not name.isidentifier():
+            raise ValueError(f"{cls.msgname}: field name {name!r}")
+        parts.append(f"*m.{name}" if cls.array_lengths[i] else f"m.{name}")
+    return eval(f"lambda m: ({', '.join(parts)},)")  # generated from the checked names
 
 
 _OFFSETS: dict[int, list[int]] = {}

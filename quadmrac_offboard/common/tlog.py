@@ -61,7 +61,9 @@ class AnchoredClock:
 
 
 class TlogWriter:
-    """Appends records and flushes each one to the OS, so a crash loses at most the last.
+    """Appends records and flushes each one to the OS, so a crash loses at most the last
+    (between :meth:`hold` and :meth:`release`, the records of one input: a controller
+    writes what it received and what it answered with one ``write()``, not four).
 
     ``clock`` (µs since 1970) stamps the records whose time is not given; default: the
     wall clock."""
@@ -74,12 +76,16 @@ class TlogWriter:
         self.clock = clock or wall_us
         self._first: tuple[int, int] | None = None  # (stamp, wall) of the first record
         self._last = (0, 0)
+        self._held: list[bytes] | None = None  # records waiting for release()
 
     def write(self, data: bytes, t_us: int | None = None) -> None:
         if self._fh is None:
             return
         ts = self.clock() if t_us is None else t_us
-        self._fh.write(_TS.pack(ts) + data)  # unbuffered: one write() per record
+        if self._held is not None:
+            self._held.append(_TS.pack(ts) + data)
+        else:
+            self._fh.write(_TS.pack(ts) + data)  # unbuffered: one write() per record
         self.records += 1
         self._last = (ts, wall_us())
         if self._first is None:
@@ -99,16 +105,49 @@ class TlogWriter:
             "wall_s": (self._last[1] - first[1]) / 1e6,
         }
 
-    def write_datagram(self, data: bytes, t_us: int | None = None) -> None:
+    def write_datagram(
+        self,
+        data: bytes,
+        t_us: int | None = None,
+        spans: list[tuple[int, int]] | None = None,
+    ) -> None:
         """One record per frame, as tlog readers expect: they parse one frame after each
         timestamp. Bytes that are not frame-shaped (junk, a truncated tail) are left out:
         a record of them desynchronises pymavlink's reader for the rest of the file. The
-        receiver counts them in its report instead. A frame with a bad CRC is kept."""
+        receiver counts them in its report instead. A frame with a bad CRC is kept.
+        ``spans``: the frames' (start, end), when the caller has split the datagram."""
         ts = self.clock() if t_us is None else t_us
-        for start, end in split_frames(data, Counter()):
-            self.write(data[start:end], ts)
+        if self._fh is None:
+            return
+        stamp = _TS.pack(ts)
+        recs = [
+            stamp + data[a:b]
+            for a, b in (split_frames(data, Counter()) if spans is None else spans)
+        ]
+        if not recs:
+            return
+        if self._held is not None:
+            self._held.extend(recs)
+        else:
+            self._fh.write(b"".join(recs))  # one write() per datagram
+        self.records += len(recs)
+        self._last = (ts, wall_us())
+        if self._first is None:
+            self._first = self._last
+
+    def hold(self) -> None:
+        """Keep the records written from now on until :meth:`release` (the same bytes,
+        stamped as they are written; one system call for all of them)."""
+        if self._held is None:
+            self._held = []
+
+    def release(self) -> None:
+        held, self._held = self._held, None
+        if held and self._fh is not None:
+            self._fh.write(b"".join(held))
 
     def close(self) -> None:
+        self.release()
         if self._fh is not None:
             os.fsync(self._fh.fileno())
             self._fh.close()

@@ -73,7 +73,7 @@ class MracController:
         c = self._cmd
         c[: len(cmd)] = cmd
         c[C_FREEZE] = 1.0 if freeze else 0.0
-        if not self.initialised:
+        if not self.state[S_INIT]:  # self.initialised, without a property call per step
             reset_state(self.state, m, self.vectors.theta0)
         control_step_into(self.axp, self.alt, self.state, m, c, dt, self.u, self.diag)
         return self.u

@@ -77,8 +77,13 @@ class FlyApp:
         self.trace_writer = TraceWriter(trace) if trace else None
         if self.trace_writer is not None or not keep_trace:
             self.session.trace_to(self.trace_writer, keep=keep_trace)
+        # light: the telemetry flown on decodes to its fields only (common/codec.py)
         self.codec = MavCodec(
-            cfg.offboard.sysid, cfg.offboard.compid, signing=signing, require_signed=require_signed
+            cfg.offboard.sysid,
+            cfg.offboard.compid,
+            signing=signing,
+            require_signed=require_signed,
+            light=True,
         )
         # Stamped on the vehicle's clock once an ATTITUDE has given it (wall time then +
         # vehicle time since): a lockstep flight's tlog shows its real duration, and in
@@ -173,24 +178,31 @@ class FlyApp:
 
     def _from_vehicle(self, data: bytes, addr: Addr) -> None:
         t_in = time.perf_counter()
-        if self.tlog is not None:
-            self.tlog.write_datagram(data)
-        s = self.session
-        for f in self.codec.feed(data, WANTED_MSGIDS):
-            self.rx += 1
-            had_target = s.target is not None
-            out = s.on_frame(f, time.monotonic())
-            if not had_target and s.target is not None and self.vehicle is None:
-                self._lock_address(addr)
-            self._send(out)
-            if out and f.msgid == 30 and s.phase == Phase.FLY:
-                self.latencies.add(time.perf_counter() - t_in)
-                if self._fly_t0 is None:
-                    self._fly_t0 = t_in
-                self._fly_t1 = time.perf_counter()
-                self._fly_vt = s.flight_time()
-        self._send_gcs()
-        self._after_input()
+        tlog = self.tlog
+        spans = self.codec.split(data)  # once, for the log and the decoder
+        if tlog is not None:
+            tlog.hold()  # this datagram and the answers to it: one write
+            tlog.write_datagram(data, spans=spans)
+        try:
+            s = self.session
+            for f in self.codec.feed(data, WANTED_MSGIDS, spans):
+                self.rx += 1
+                had_target = s.target is not None
+                out = s.on_frame(f, time.monotonic())
+                if not had_target and s.target is not None and self.vehicle is None:
+                    self._lock_address(addr)
+                self._send(out)
+                if out and f.msgid == 30 and s.phase == Phase.FLY:
+                    self.latencies.add(time.perf_counter() - t_in)
+                    if self._fly_t0 is None:
+                        self._fly_t0 = t_in
+                    self._fly_t1 = time.perf_counter()
+                    self._fly_vt = s.flight_time()
+            self._send_gcs()
+            self._after_input()
+        finally:
+            if tlog is not None:
+                tlog.release()
 
     def _lock_address(self, addr: Addr) -> None:
         """The vehicle is found: its address is the only one whose frames fly. On a
@@ -391,6 +403,7 @@ class FlyApp:
             if self.vehicle_ep is not None:
                 self.vehicle_ep.close()
             if self.trace_writer is not None:
+                self.session.record.flush()  # the rows of a block not yet full
                 self.trace_writer.close()
             if self.tlog is not None:
                 self.tlog.close()

@@ -1,6 +1,10 @@
 """What a flight did, kept as it happens: its score (the batch kernel's accumulators,
 control/scoring.py), its trace (control/trace.py's schema), its events and its link
 losses. No I/O; the session writes into it, the summary and ``fly --trace`` read it.
+
+The trace is written in blocks of BLOCK rows, scored and traced by one compiled call per
+sample into the block's next row: no array per sample. A full block goes to the sink (and
+is kept, if asked); :meth:`FlightRecord.flush` hands over a block not yet full.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.control.design import Bounds
 from quadmrac_offboard.control.layout import AXES, M_Z, N_MEAS
 from quadmrac_offboard.control.reference import R_Z
@@ -23,6 +28,34 @@ from quadmrac_offboard.control.scoring import (
 from quadmrac_offboard.control.trace import N_TRACE, trace_row
 
 _NO_TRUTH = np.full(N_MEAS, np.nan)  # a flight does not know the plant's true state
+BLOCK = 512  # trace rows per block (results.TraceWriter writes the same number at a time)
+
+
+@hot
+def _sample_into(
+    metrics: np.ndarray,
+    theta_ideal: np.ndarray,
+    past_sup: bool,
+    block: np.ndarray,
+    i: int,
+    t: float,
+    time_boot: float,
+    meas: np.ndarray,
+    r4: np.ndarray,
+    u: np.ndarray,
+    diag: np.ndarray,
+    frozen: float,
+) -> None:
+    """The score and the trace row ``i`` of ``block`` of one sample: what
+    accumulate_sample, track_theta_peak and trace_row do, in one call from Python (each
+    call costs more than its work)."""
+    accumulate_sample(metrics, diag, theta_ideal, r4[R_Z] - meas[M_Z], past_sup)
+    track_theta_peak(metrics, diag)
+    trace_row(block[i], t, time_boot, meas, _NO_TRUTH, r4, u, diag, frozen)
+
+
+def _new_block() -> np.ndarray:
+    return np.full((BLOCK, N_TRACE), np.nan)  # the columns a flight has no value for
 
 
 @dataclass
@@ -31,7 +64,6 @@ class FlightRecord:
     bounds: dict[str, Bounds]
     sup_after_s: float
     metrics: np.ndarray = field(default_factory=lambda: np.zeros(N_MT))
-    trace: list[np.ndarray] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     # Each adaptation freeze: Θ̂ when telemetry was lost and when adaptation resumed.
     freezes: list[dict[str, Any]] = field(default_factory=list)
@@ -41,9 +73,14 @@ class FlightRecord:
     dt_rejected: int = 0  # duplicate or reordered samples
     meas_rejected: int = 0  # samples with a non-finite field
     # Where the trace goes: kept in memory (virtual flights, tests) and/or streamed to a
-    # writer with ``append`` (``fly --trace``: bounded memory).
+    # writer with ``append_block(rows)`` (``fly --trace``: bounded memory), or else
+    # ``append(row)`` per row.
     keep: bool = True
     sink: Any = None
+    _kept: list[np.ndarray] = field(default_factory=list, init=False, repr=False)  # full blocks
+    _block: np.ndarray = field(default_factory=_new_block, init=False, repr=False)
+    _n: int = field(default=0, init=False)  # rows of _block filled
+    _sunk: int = field(default=0, init=False)  # rows of _block given to a block sink
 
     def event(self, t_s: float, kind: str, text: str) -> None:
         self.events.append({"t_s": round(t_s, 4), "kind": kind, "text": text})
@@ -57,21 +94,45 @@ class FlightRecord:
         u: np.ndarray,
         diag: np.ndarray,
         frozen: bool,
-    ) -> np.ndarray:
+    ) -> None:
         """One flown control step (``t`` into the flight, ``time_boot`` on the vehicle's
-        clock): scored as the batch kernel scores it, and traced; returns its trace row
-        (the columns the flight has no value for are NaN, for the caller to fill)."""
+        clock): scored as the batch kernel scores it, and traced (the columns the flight
+        has no value for are NaN)."""
+        i = self._n
+        block = self._block
         past_sup = t >= self.sup_after_s - 1e-9
-        accumulate_sample(self.metrics, diag, self.theta_ideal, r4[R_Z] - meas[M_Z], past_sup)
-        track_theta_peak(self.metrics, diag)
-        row = np.empty(N_TRACE)
-        row[:] = np.nan
-        trace_row(row, t, time_boot, meas, _NO_TRUTH, r4, u, diag, 1.0 if frozen else 0.0)
+        fz = 1.0 if frozen else 0.0
+        _sample_into(
+            self.metrics, self.theta_ideal, past_sup, block, i, t, time_boot, meas, r4, u, diag, fz
+        )
+        self._n = i + 1
+        sink = self.sink
+        if sink is not None and not hasattr(sink, "append_block"):
+            sink.append(block[i])
+        if self._n == BLOCK:
+            self._next_block()
+
+    def _next_block(self) -> None:
+        block_sink = self.sink is not None and hasattr(self.sink, "append_block")
+        self.flush()
         if self.keep:
-            self.trace.append(row)
-        if self.sink is not None:
-            self.sink.append(row)
-        return row
+            self._kept.append(self._block)
+        if self.keep or not block_sink:  # its rows are still referenced: a fresh block
+            self._block = _new_block()
+        # else the block is reused: every row is written whole again, by trace_row
+        self._n = self._sunk = 0
+
+    def flush(self) -> None:
+        """Give a block sink the rows it has not had yet."""
+        sink = self.sink
+        if sink is not None and self._n > self._sunk and hasattr(sink, "append_block"):
+            sink.append_block(self._block[self._sunk : self._n])
+            self._sunk = self._n
+
+    @property
+    def trace(self) -> list[np.ndarray]:
+        """The rows kept, one array each (empty unless ``keep``)."""
+        return list(self.trace_array()) if self.keep else []
 
     @property
     def samples(self) -> int:
@@ -100,4 +161,7 @@ class FlightRecord:
         return metrics_from_vector(self.metrics, self.theta_ideal, sample_period_s).altitude_e_rms
 
     def trace_array(self) -> np.ndarray:
-        return np.array(self.trace) if self.trace else np.zeros((0, N_TRACE))
+        """The rows kept, as one new array."""
+        if not self.keep:
+            return np.zeros((0, N_TRACE))
+        return np.concatenate([*self._kept, self._block[: self._n]])

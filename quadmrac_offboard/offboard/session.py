@@ -78,6 +78,9 @@ WANTED_MSGIDS = frozenset(
         M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
     }
 )
+_ATTITUDE_ID = M.MAVLINK_MSG_ID_ATTITUDE
+_LOCAL_POSITION_ID = M.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+_PERIODIC = (_ATTITUDE_ID, _LOCAL_POSITION_ID)
 OFFBOARD_RETRIES = 3
 ARM_QUIET_S = 0.1  # no setpoint while an arm ACK is this fresh (< COM_OF_LOSS_T, 1 s)
 HEARTBEAT_PERIOD_S = 1.0
@@ -235,6 +238,7 @@ class FlightSession:
         # first use, hundreds of ms: in the pre-stream that would be a gap in the stream).
         att = mavlink.MAVLink_attitude_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         signals.measurement(att, 0.0, 0.0)
+        signals.checked_measurement(att, 0.0, 0.0)
         self.commands.at(0.0, self.r4)
         accumulate_sample(np.zeros(N_MT), self.ctrl.diag, np.zeros(3), 0.0, False)
         FlightRecord(np.zeros(3), self.record.bounds, 0.0).sample(
@@ -350,6 +354,8 @@ class FlightSession:
     def _set_phase(self, p: Phase) -> None:
         self.phase = p
         self.phase_t = self.vt
+        if p in FINISHED:
+            self.record.flush()  # no sample after the end: the trace's last rows out
 
     def _command(self, command: int, params: list[float]) -> Any:
         self.pending = PendingCommand(command, params, self.vt)
@@ -369,8 +375,17 @@ class FlightSession:
     # ------------------------------------------------------------------ input
     def on_frame(self, f: Frame, wall: float) -> list[Any]:
         """React to one frame from the link; returns the messages to send."""
-        out = self.take_queued()
+        out = self.take_queued() if self._queued else []
         m = f.msg
+        mid = f.msgid
+        if mid in _PERIODIC and (f.sysid, f.compid) == self.target:
+            # the frames of every period: straight to their handlers (the checks below
+            # come to the same for them)
+            if mid == _ATTITUDE_ID:
+                self._on_attitude(m, wall, out)
+            else:
+                self._on_local_position(m)
+            return out
         t = m.get_type()
         if t == "HEARTBEAT":
             self._on_heartbeat(f, wall, out)
@@ -391,10 +406,7 @@ class FlightSession:
                 self._event("other_vehicle", f"ignoring telemetry of system {f.sysid}")
             return out
         if t == "LOCAL_POSITION_NED":
-            z, vz = float(m.z), float(m.vz)
-            if math.isfinite(z) and math.isfinite(vz):
-                self.z_up, self.vz_up = -z, -vz
-                self.altitude_source = "LOCAL_POSITION_NED"
+            self._on_local_position(m)
         elif t == "COMMAND_ACK":
             self._on_ack(m, out)
         elif t == "STATUSTEXT":
@@ -408,6 +420,12 @@ class FlightSession:
         elif t == "ATTITUDE":
             self._on_attitude(m, wall, out)
         return out
+
+    def _on_local_position(self, m: Any) -> None:
+        z, vz = float(m.z), float(m.vz)
+        if math.isfinite(z) and math.isfinite(vz):
+            self.z_up, self.vz_up = -z, -vz
+            self.altitude_source = "LOCAL_POSITION_NED"
 
     def _on_heartbeat(self, f: Frame, wall: float, out: list[Any]) -> None:
         m = f.msg
@@ -807,10 +825,9 @@ class FlightSession:
         out.append(self._command_msg(p.command, p.params))
 
     def _meas(self, m: Any) -> np.ndarray | None:
-        meas = signals.measurement(m, self.z_up, self.vz_up)
-        if not np.all(np.isfinite(meas)):
+        meas = signals.checked_measurement(m, self.z_up, self.vz_up)
+        if meas is None:
             self.record.meas_rejected += 1
-            return None
         return meas
 
     def rest_state(self, first: np.ndarray) -> np.ndarray:

@@ -31,6 +31,32 @@ def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
     return m
 
 
+def checked_measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray | None:
+    """:func:`measurement`, or None if any of its values is not finite (checked on the
+    Python floats: a NumPy ``isfinite`` + ``all`` per sample cost more than the step)."""
+    phi, theta, psi = float(att.roll), float(att.pitch), float(att.yaw)
+    dphi, dth, dpsi = body_to_euler_rates(
+        phi,
+        theta,
+        float(att.rollspeed),
+        float(att.pitchspeed),
+        float(att.yawspeed),
+    )
+    fin = math.isfinite
+    if not (
+        fin(phi)
+        and fin(dphi)
+        and fin(theta)
+        and fin(dth)
+        and fin(psi)
+        and fin(dpsi)
+        and fin(z_up)
+        and fin(vz_up)
+    ):
+        return None
+    return np.array((phi, dphi, theta, dth, psi, dpsi, z_up, vz_up))
+
+
 @njit(cache=True)
 def _measurements_into(
     roll: np.ndarray,
@@ -93,16 +119,30 @@ def actuator_controls(
     u: np.ndarray, torque_max: tuple[float, ...], thrust_max: float
 ) -> list[float]:
     """[F, τx, τy, τz] -> SET_ACTUATOR_CONTROL_TARGET group 0 controls (8 floats):
-    roll, pitch, yaw torque in [-1, 1], thrust in [0, 1]; never NaN."""
-    out = [0.0] * 8
-    for j, (k, tmax) in enumerate(
-        ((U_TX, torque_max[0]), (U_TY, torque_max[1]), (U_TZ, torque_max[2]))
-    ):
-        v = float(u[k]) / tmax
-        out[j] = min(1.0, max(-1.0, v)) if math.isfinite(v) else 0.0
+    roll, pitch, yaw torque in [-1, 1], thrust in [0, 1]; never NaN. (Written out: it
+    runs every period, and the loop with min/max calls cost twice as much.)"""
+    fin = math.isfinite
+    x = float(u[U_TX]) / torque_max[0]
+    y = float(u[U_TY]) / torque_max[1]
+    z = float(u[U_TZ]) / torque_max[2]
     f = float(u[U_F]) / thrust_max
-    out[3] = min(1.0, max(0.0, f)) if math.isfinite(f) else 0.0
-    return out
+    return [
+        _clip(x, -1.0, 1.0) if fin(x) else 0.0,
+        _clip(y, -1.0, 1.0) if fin(y) else 0.0,
+        _clip(z, -1.0, 1.0) if fin(z) else 0.0,
+        _clip(f, 0.0, 1.0) if fin(f) else 0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    ]
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """min(hi, max(lo, v)), the same float to the bit (max keeps ``lo`` unless v is
+    greater: -0.0 becomes 0.0 at lo = 0.0, as before)."""
+    m = v if v > lo else lo
+    return m if m < hi else hi
 
 
 def normalised_thrust(f_n: float, thrust_max: float) -> float:
