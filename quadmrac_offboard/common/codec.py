@@ -399,11 +399,11 @@ def _light_frame(raw: bytes | bytearray, spec: tuple[struct.Struct, bytes, Any])
     end = HEADER_V2 + raw[1]
     if _crc(raw[1:end] + extra) != raw[end] | (raw[end + 1] << 8):
         return None
-    pl = raw[HEADER_V2:end]
-    if len(pl) < st.size:
-        pl = pl.ljust(st.size, b"\0")  # MAVLink 2 truncates trailing zeros
-    msg = cls._make(st.unpack_from(pl))
-    return Frame(msg, raw, raw[5], raw[6], raw[7] | (raw[8] << 8) | (raw[9] << 16), 2, False)
+    if end - HEADER_V2 >= st.size:
+        t = st.unpack_from(raw, HEADER_V2)
+    else:  # MAVLink 2 truncates trailing zeros
+        t = st.unpack(raw[HEADER_V2:end].ljust(st.size, b"\0"))
+    return Frame(cls._make(t), raw, raw[5], raw[6], cls.id, 2, False)
 
 
 def _crc(data: bytes) -> int:

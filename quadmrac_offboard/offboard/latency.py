@@ -20,9 +20,10 @@ class LatencyHistogram:
 
     def add(self, seconds: float) -> None:
         k = int(seconds / BIN_S) if seconds > 0 else 0
-        self.counts[min(k, N_BINS - 1)] += 1
+        self.counts[k if k < N_BINS - 1 else N_BINS - 1] += 1
         self.n += 1
-        self.max_s = max(self.max_s, seconds)
+        if seconds > self.max_s:  # max() without the call (it runs every period)
+            self.max_s = seconds
 
     def percentile_us(self, q: float) -> float:
         """The ``q``-th percentile (µs, the bin's middle); 0 before any sample."""

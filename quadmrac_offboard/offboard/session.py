@@ -324,28 +324,44 @@ class FlightSession:
     def next_deadline(self) -> float | None:
         """The wall-clock instant :meth:`on_timer` must next run (None: nothing is due
         until more frames arrive). The adapters arm their timer from this."""
-        if self.finished:
+        ph = self.phase
+        if ph in FINISHED:
             return None
-        due: list[float] = []
-        if self.phase == Phase.WAIT_VEHICLE and self.started_wall is not None:
-            due.append(self.started_wall + self.o.connect_timeout_s + 1e-6)
-        if self.phase == Phase.IDENTIFY and self.identify_sent:
-            due.append(self.identify_sent[-1] + IDENTIFY_RETRY_S)
+        # The earliest of the instants that apply, as min() of them in this order would
+        # give it (the adapter asks after every input: a list per call was most of its
+        # cost).
+        due: float | None = None
+        if ph == Phase.WAIT_VEHICLE and self.started_wall is not None:
+            due = self.started_wall + self.o.connect_timeout_s + 1e-6
+        if ph == Phase.IDENTIFY and self.identify_sent:
+            d = self.identify_sent[-1] + IDENTIFY_RETRY_S
+            if due is None or d < due:
+                due = d
         last = self.advanced_wall if self.advanced_wall is not None else self.locked_wall
-        if last is not None and self.phase not in (Phase.WAIT_VEHICLE, Phase.IDENTIFY):
+        if last is not None and ph != Phase.WAIT_VEHICLE and ph != Phase.IDENTIFY:
             base = self.stalled_since if self.stalled_since is not None else last
-            due.append(base + self.o.stall_timeout_s + 1e-6)
+            d = base + self.o.stall_timeout_s + 1e-6
+            if due is None or d < due:
+                due = d
         if self.target is not None:
-            att = -math.inf if self.last_att_wall is None else self.last_att_wall + 1.0 + 1e-6
-            due.append(max(self.last_hb_wall + HEARTBEAT_PERIOD_S, att))
-        if self.phase in AIRBORNE and self.last_att_wall is not None:
+            d = self.last_hb_wall + HEARTBEAT_PERIOD_S
+            if self.last_att_wall is not None:
+                att = self.last_att_wall + 1.0 + 1e-6
+                d = max(d, att)
+            if due is None or d < due:
+                due = d
+        if self.last_att_wall is not None and ph in AIRBORNE:
             if self.link_lost_since is None:
-                due.append(self.last_att_wall + self.o.telemetry_timeout_s + 1e-6)
+                d = self.last_att_wall + self.o.telemetry_timeout_s + 1e-6
+                if due is None or d < due:
+                    due = d
             elif self.o.loss_policy != "stop":
                 # While telemetry is lost the loss policy's setpoints go out at the
                 # control rate, paced by the timer.
-                due.append(self.last_timer_wall + self.cfg.run.control_period_s)
-        return min(due) if due else None
+                d = self.last_timer_wall + self.cfg.run.control_period_s
+                if due is None or d < due:
+                    due = d
+        return due
 
     # ------------------------------------------------------------------ helpers
     def _event(self, kind: str, text: str) -> None:
