@@ -95,13 +95,14 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
             flying = s.phase == Phase.FLY
             spent = 0
             for d in datagrams:
-                if profiler is not None and flying:
+                if profiler is not None and flying:  # the profile: the calls, not the clock
                     profiler.enable()
+                    app._from_vehicle(d, VEHICLE_ADDR)
+                    profiler.disable()
+                    continue
                 t0 = clock()
                 app._from_vehicle(d, VEHICLE_ADDR)
                 spent += clock() - t0
-                if profiler is not None and flying:
-                    profiler.disable()
             if flying and s.phase == Phase.FLY and datagrams:
                 per_period.append(spent)
             for raw in cap.sent:
