@@ -100,9 +100,14 @@ def test_mavproxy_sees_it_online_and_arms_it(sim_proc: SimProcess, tmp_path: Pat
     assert "fence breach" not in "\n".join(mp.seen)
     # MAVProxy's own tlog of the session is readable and holds the vehicle's heartbeats,
     # and `quadmrac replay` reads it back: every record good, the vehicle's attitude found.
+    # (MAVProxy logs its own heartbeats too, and which comes first is a race: the
+    # vehicle's are the ones from system 1)
     log = mavutil.mavlink_connection(str(mp.log))
-    hb = log.recv_match(type="HEARTBEAT")
-    assert hb is not None and hb.autopilot == 12
+    beats = []
+    while (hb := log.recv_match(type="HEARTBEAT")) is not None:
+        beats.append(hb)
+    vehicle = [hb for hb in beats if hb.get_srcSystem() == 1]
+    assert len(vehicle) >= 2 and all(hb.autopilot == 12 for hb in vehicle), beats[:4]
     buf, recs, rep = read_tlog(mp.log)
     assert not rep.skipped, rep.as_dict()
     res = replay_records(load_config(bundled_config_path("demo.toml")), buf, recs, rep)
