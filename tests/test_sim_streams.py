@@ -132,8 +132,10 @@ def test_fly_through_the_fault_proxy_with_stream_sides(tmp_path: Path) -> None:
     doc = json.loads(rep.read_text())
     vehicle, controller = doc["streams"]["--listen"], doc["streams"]["--controller"]
     down, up = doc["down"], doc["up"]
-    assert down["offered"] == vehicle["frames_to_udp"] > 600  # one datagram a frame
-    assert up["offered"] == controller["frames_to_udp"] > 300
+    # one datagram a frame: what the relays sent is what the pipes were offered, but for
+    # the few still on their way when the proxy stopped (a CI run saw 4 of 7417)
+    assert 0 <= vehicle["frames_to_udp"] - down["offered"] <= 20 and down["offered"] > 600
+    assert 0 <= controller["frames_to_udp"] - up["offered"] <= 20 and up["offered"] > 300
     for pipe in (down, up):
         assert 0.02 < 1 - pipe["delivered"] / pipe["offered"] < 0.09
 
