@@ -10,6 +10,7 @@ stream, to the other end. No MAVLink parsing here beyond frame lengths.
 
 from __future__ import annotations
 
+import abc
 import asyncio
 import contextlib
 import logging
@@ -118,7 +119,7 @@ class UdpTransport:
         self.endpoint.close()
 
 
-class StreamTransport:
+class StreamTransport(abc.ABC):
     """Shared by TCP and serial: a reader task feeding whole frames to ``on_data``."""
 
     def __init__(self, spec: LinkSpec) -> None:
@@ -130,8 +131,9 @@ class StreamTransport:
         self.dropped = 0  # writes dropped because the backlog was full
         self.dropped_bytes = 0
 
+    @abc.abstractmethod
     async def open(self, on_data: OnData) -> None:
-        raise NotImplementedError
+        """Connect, listen or open the port; start feeding ``on_data``."""
 
     def _start_reader(self, reader: asyncio.StreamReader, on_data: OnData) -> None:
         frames = StreamFrames()

@@ -16,8 +16,8 @@ from quadmrac_offboard.common.kinematics import body_to_euler_rates, euler_to_bo
 from quadmrac_offboard.control.layout import M_Z, N_MEAS, U_F, U_TX, U_TY, U_TZ
 
 
-def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
-    """[φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż] from an ATTITUDE message and the altitude (z up)."""
+def _values(att: Any, z_up: float, vz_up: float) -> tuple[float, ...]:
+    """(φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż) from an ATTITUDE message and the altitude (z up)."""
     phi, theta, psi = float(att.roll), float(att.pitch), float(att.yaw)
     dphi, dth, dpsi = body_to_euler_rates(
         phi,
@@ -26,35 +26,24 @@ def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
         float(att.pitchspeed),
         float(att.yawspeed),
     )
+    return (phi, dphi, theta, dth, psi, dpsi, z_up, vz_up)
+
+
+def measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray:
+    """[φ, φ̇, θ, θ̇, ψ, ψ̇, z, ż] from an ATTITUDE message and the altitude (z up)."""
     m = np.empty(N_MEAS)
-    m[:] = (phi, dphi, theta, dth, psi, dpsi, z_up, vz_up)
+    m[:] = _values(att, z_up, vz_up)
     return m
 
 
 def checked_measurement(att: Any, z_up: float, vz_up: float) -> np.ndarray | None:
     """:func:`measurement`, or None if any of its values is not finite (checked on the
     Python floats: a NumPy ``isfinite`` + ``all`` per sample cost more than the step)."""
-    phi, theta, psi = float(att.roll), float(att.pitch), float(att.yaw)
-    dphi, dth, dpsi = body_to_euler_rates(
-        phi,
-        theta,
-        float(att.rollspeed),
-        float(att.pitchspeed),
-        float(att.yawspeed),
-    )
+    v = _values(att, z_up, vz_up)
     fin = math.isfinite
-    if not (
-        fin(phi)
-        and fin(dphi)
-        and fin(theta)
-        and fin(dth)
-        and fin(psi)
-        and fin(dpsi)
-        and fin(z_up)
-        and fin(vz_up)
-    ):
+    if not all(fin(x) for x in v):
         return None
-    return np.array((phi, dphi, theta, dth, psi, dpsi, z_up, vz_up))
+    return np.array(v)
 
 
 @njit(cache=True)
