@@ -32,6 +32,7 @@ from quadmrac_offboard.experiments.simulate import BATCH_OUTPUT, simulate_batch
 from quadmrac_offboard.faults.airframe_cases import (
     BASE_CONFIG,
     CASES,
+    DURATION_S,
     LAW_LABELS,
     LAWS,
     median_row,
@@ -44,8 +45,22 @@ SOAK_SEEDS = tuple(range(1, 9))
 SOAK_S = 200.0
 
 
-def flights(seeds: tuple[int, ...], noise: bool) -> list[dict[str, Any]]:
+# The flights' sensing: (label, angle noise on, mrac.angle_filter_k) per variant.
+VARIANTS: dict[str, tuple[str, bool, float]] = {
+    "noise": ("0.08 rad angle noise, seeds 101-108", True, 0.0),
+    "gyro_aided": (
+        "0.08 rad angle noise, gyro-aided angle (mrac.angle_filter_k = 1 rad/s), seeds 101-108",
+        True,
+        1.0,
+    ),
+    "noise_free": ("no sensor noise (one flight)", False, 0.0),
+}
+
+
+def flights(seeds: tuple[int, ...], variant: str) -> list[dict[str, Any]]:
+    _, noise, angle_k = VARIANTS[variant]
     base = load_config(bundled_config_path(BASE_CONFIG))
+    base = base.replace(mrac__angle_filter_k=[angle_k] * 3)
     if not noise:
         base = base.replace(sensor__angle_std_rad=0.0)
         seeds = seeds[:1]  # nothing random is left: one flight is every seed's
@@ -55,9 +70,10 @@ def flights(seeds: tuple[int, ...], noise: bool) -> list[dict[str, Any]]:
             runs = [run_case(case, law, s, base) for s in seeds]
             row = median_row(runs)
             row["noise"] = noise
+            row["variant"] = variant
             rows.append(row)
             print(
-                f"{case:18s} {law:9s} noise={noise!s:5s} "
+                f"{case:18s} {law:9s} {variant:10s} "
                 f"angle {row['true_angle_rms_max_median']:.4f} "
                 f"‖e‖ {row['true_e_rms_max_median']:.4f} inside={row['inside_bounds']}",
                 flush=True,
@@ -96,6 +112,24 @@ def paper_scenario() -> list[dict[str, Any]]:
             flush=True,
         )
     return out
+
+
+def lag_floor(tau_s: float, step_rad: float = 0.2, edges: int = 2, window_s: float = 30.0) -> float:
+    """‖x − xm‖ rms of a response that is the reference model's own, only ``tau_s`` late:
+    what a controller that does not anticipate a lag of tau_s (the F450's motors) scores at
+    best on the F450 case (two 0.2 rad edges of the 0.1 rad square waves in the 30 s
+    window). Late by τ, e ≈ −τ ẋm: the rms of τ (ẋm, ẍm) over the edges' responses."""
+    from scipy import signal
+
+    cfg = load_config(bundled_config_path(BASE_CONFIG)).reference
+    wn2, xi = cfg.omega_n_sq, cfg.xi
+    wn = float(np.sqrt(wn2))
+    t = np.linspace(0.0, 10.0, 100_001)
+    den = [1.0, 2.0 * xi * wn, wn2]
+    _, vel = signal.step(signal.lti([wn2, 0.0], den), T=t)
+    _, acc = signal.step(signal.lti([wn2, 0.0, 0.0], den), T=t)
+    energy = float(np.trapezoid((tau_s * step_rad) ** 2 * (vel**2 + acc**2), t))
+    return float(np.sqrt(edges * energy / window_s))
 
 
 def soak() -> dict[str, Any]:
@@ -145,10 +179,9 @@ def markdown(doc: dict[str, Any]) -> str:
         "over seeds [lowest, highest]; ‖e‖: the same of the (angle, rate) pair.",
         "",
     ]
-    for noise in (True, False):
+    for variant, (label, _, _) in VARIANTS.items():
         lines += [
-            "## Flights, "
-            + ("0.08 rad angle noise, seeds 101-108" if noise else "no sensor noise (one flight)"),
+            "## Flights, " + label,
             "",
             "| case | target | "
             + " | ".join(LAW_LABELS[law] for law in LAWS)
@@ -157,7 +190,9 @@ def markdown(doc: dict[str, Any]) -> str:
         ]
         for case in CASES:
             rows = {
-                r["law"]: r for r in doc["flights"] if r["case"] == case and r["noise"] == noise
+                r["law"]: r
+                for r in doc["flights"]
+                if r["case"] == case and r.get("variant", "") == variant
             }
             cells = []
             for law in LAWS:
@@ -177,6 +212,14 @@ def markdown(doc: dict[str, Any]) -> str:
     for r in doc["paper_scenario"]:
         ratio = ", ".join(f"{r['extended_over_paper'][ax]:.3f}" for ax in AXES)
         lines.append(f"| {r['sigma']:g} | {ratio} | {r['worst_ratio']:.3f} |")
+    lines += [
+        "",
+        "## The F450's lag floor: ‖x − xm‖ of the reference response delivered τ late",
+        "",
+        "| τ (s) | " + " | ".join(doc["lag_floor"]) + " |",
+        "|---|" + "---|" * len(doc["lag_floor"]),
+        "| rms | " + " | ".join(f"{v:.4f}" for v in doc["lag_floor"].values()) + " |",
+    ]
     s = doc["soak"]
     lines += [
         "",
@@ -233,6 +276,37 @@ def figures(out: Path) -> list[Path]:
     return files
 
 
+def gyro_aided_figure(out: Path) -> Path:
+    """The F450's roll on the extended law, seed 101: the measured angle fed back against
+    the gyro-aided one; true angle and rate error to the reference model."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = load_config(bundled_config_path(BASE_CONFIG))
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for k, color, label in ((0.0, "C7", "measured angle"), (1.0, "C0", "gyro-aided, k = 1 rad/s")):
+        cfg = base.replace(mrac__angle_filter_k=[k] * 3)
+        r = run_case("airframe_f450", "extended", FLIGHT_SEEDS[0], cfg, trace=True)
+        tr = r["trace"]
+        e = r["true_e_rms"]["roll"]
+        ax[0].plot(tr["t_s"], tr["err"][:, 0], lw=0.7, color=color, label=label)
+        ax[1].plot(tr["t_s"], tr["err"][:, 1], lw=0.7, color=color, label=f"{label}: ‖e‖ {e:.3f}")
+    ax[0].set_ylabel("true roll − reference (rad)")
+    ax[1].set_ylabel("true roll rate − reference (rad/s)")
+    ax[1].set_xlabel("t (s)")
+    ax[0].set_title("JSBSim's F450, extended law, 0.08 rad angle noise, seed 101")
+    for a in ax:
+        a.axvspan(CASES["airframe_f450"].window_s, DURATION_S, color="k", alpha=0.05)
+        a.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    p = out / "extended_mrac_gyro_aided.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
 def bar_figure(doc: dict[str, Any], out: Path) -> Path:
     import matplotlib
 
@@ -244,7 +318,11 @@ def bar_figure(doc: dict[str, Any], out: Path) -> Path:
     width = 0.26
     for k, law in enumerate(LAWS):
         vals = [
-            next(r for r in doc["flights"] if r["case"] == c and r["law"] == law and r["noise"])
+            next(
+                r
+                for r in doc["flights"]
+                if r["case"] == c and r["law"] == law and r["variant"] == "noise"
+            )
             for c in cases
         ]
         med = [v["true_angle_rms_max_median"] for v in vals]
@@ -277,9 +355,10 @@ def main() -> int:
     t0 = time.perf_counter()
     seeds = FLIGHT_SEEDS[: args.seeds]
     doc: dict[str, Any] = {
-        "flights": flights(seeds, noise=True) + flights(seeds, noise=False),
+        "flights": [row for v in VARIANTS for row in flights(seeds, v)],
         "paper_scenario": paper_scenario(),
         "soak": soak(),
+        "lag_floor": {str(tau): lag_floor(tau) for tau in (0.02, 0.04, 0.05, 0.054)},
     }
     doc["wall_s"] = time.perf_counter() - t0
     (out / "extended_law.json").write_text(json.dumps(doc, indent=2) + "\n")
@@ -288,6 +367,7 @@ def main() -> int:
     print(md)
     if args.figures:
         figs = [*figures(Path(args.figures)), bar_figure(doc, Path(args.figures))]
+        figs.append(gyro_aided_figure(Path(args.figures)))
         print("figures:", ", ".join(str(f) for f in figs))
     return 0
 

@@ -37,6 +37,7 @@ from quadmrac_offboard.control.layout import (
     P_STRUCT,
     P_X_HI,
     P_X_LO,
+    S_ANGLE_EST,
     S_EXT,
     S_THETA,
     S_XM,
@@ -62,7 +63,7 @@ def test_paper_structure_is_the_default_and_leaves_the_extension_unused(
     rng = np.random.default_rng(5)
     for _ in range(500):
         c.step(rng.normal(0, 0.1, N_MEAS), np.array([0.1, -0.1, 0.05, 1.0]), 0.004)
-    assert not c.state[S_EXT:].any()
+    assert not c.state[S_EXT:S_ANGLE_EST].any()
 
 
 def test_an_axis_on_the_paper_law_does_not_see_its_neighbours_structure(

@@ -171,6 +171,16 @@ class MracConfig:
         "lost samples: the reference model integrates the whole gap, Θ̂ at most this",
         ge=0,
     )
+    angle_filter_k: tuple[float, ...] = param(
+        (0.0, 0.0, 0.0),
+        unit="rad/s",
+        doc="per axis (roll, pitch, yaw): crossover of the gyro-aided angle estimate the law "
+        "feeds back (the measured rate integrated, pulled toward the measured angle at this "
+        'rate); 0 = the measured angle, as in the paper (docs/extended_mrac.md, "Noise")',
+        ge=0,
+        le=1000,
+        length=3,
+    )
     structure: tuple[StructureName, ...] = param(
         ("paper", "paper", "paper"),
         doc="per axis (roll, pitch, yaw): the paper's law (Θ adapted, Kx and Kr fixed), or "

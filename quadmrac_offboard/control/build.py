@@ -33,6 +33,7 @@ from quadmrac_offboard.control.layout import (
     P_AM01,
     P_AM10,
     P_AM11,
+    P_ANGLE_K,
     P_BM0,
     P_BM1,
     P_DELTA,
@@ -292,6 +293,7 @@ def build_controller(
             )
             axp[i] = with_extended(row, ds[i], ext)
     designs = (ds[0], ds[1], ds[2])
+    axp[:, P_ANGLE_K] = mrac.angle_filter_k
     alt = np.zeros(N_ALTP)
     alt[A_MASS] = plant.mass_kg
     alt[A_G] = plant.g_mps2

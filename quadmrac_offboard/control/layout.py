@@ -41,7 +41,10 @@ S_RM = 18
 S_EXT = 36
 N_EXT_STATE = 4
 EX_DKX0, EX_DKX1, EX_DKR, EX_BIAS = range(N_EXT_STATE)
-N_STATE = S_EXT + 3 * N_EXT_STATE
+# The gyro-aided angle estimate of axis i (step.py: gyro_aided_angles; unused while the
+# axis's P_ANGLE_K is 0, the measured angle then goes to the law as the paper has it).
+S_ANGLE_EST = S_EXT + 3 * N_EXT_STATE
+N_STATE = S_ANGLE_EST + 3
 
 # Per-axis parameter vector (rows of the (3, N_AXP) matrix).
 (
@@ -79,7 +82,10 @@ N_STATE = S_EXT + 3 * N_EXT_STATE
 # Projection box of each estimate (ΔKx0, ΔKx1, ΔKr, Θ̂, d̂: EXT_ESTIMATES' order).
 P_X_LO = 28  # 5 lower bounds
 P_X_HI = 33  # 5 upper bounds
-N_AXP = 38
+# Crossover (rad/s) of the gyro-aided angle estimate: the angle the law sees is the
+# integrated rate pulled toward the measured angle at this rate; 0 = the measured angle.
+P_ANGLE_K = 38
+N_AXP = 39
 # Structures (P_STRUCT): the paper's one-parameter law, the full direct MRAC with a bias.
 STRUCT_PAPER = 0
 STRUCT_EXTENDED = 1

@@ -74,6 +74,7 @@ from quadmrac_offboard.control.layout import (
     P_AM01,
     P_AM10,
     P_AM11,
+    P_ANGLE_K,
     P_BM0,
     P_BM1,
     P_DELTA,
@@ -92,6 +93,7 @@ from quadmrac_offboard.control.layout import (
     P_THETA_MAX,
     P_U_MAX,
     P_U_MIN,
+    S_ANGLE_EST,
     S_INIT,
     S_PID_I,
     S_RM,
@@ -158,6 +160,27 @@ def _ref_model_transition(axp: np.ndarray, state: np.ndarray, dt: float) -> None
         state[o + 4] = p00 * axp[axis, P_BM0] + p01 * axp[axis, P_BM1]
         state[o + 5] = p10 * axp[axis, P_BM0] + p11 * axp[axis, P_BM1]
     state[S_RM_DT] = dt
+
+
+@njit(cache=True, inline="always")
+def gyro_aided_angle(
+    axp: np.ndarray, state: np.ndarray, axis: int, angle: float, rate: float, dt: float
+) -> float:
+    """The angle the law of ``axis`` sees: the measured one, or with P_ANGLE_K = k > 0 the
+    complementary filter x̂+ = x̂ + dt·rate, then x̂ += (1 - e^(-k dt)) (angle - x̂).
+
+    The rate passes at every frequency and the angle only below k: with a clean gyro and a
+    noisy angle (the demo's 0.08 rad on every sample) the law's feedback no longer carries
+    the angle noise into the torque (docs/extended_mrac.md, "Noise"). The exponential gain
+    keeps the blend in (0, 1) for any dt, a long interval after lost samples included."""
+    k = axp[axis, P_ANGLE_K]
+    if k <= 0.0:
+        return angle
+    i = S_ANGLE_EST + axis
+    est = state[i] + dt * rate
+    est += (1.0 - math.exp(-k * dt)) * (angle - est)
+    state[i] = est
+    return est
 
 
 @njit(cache=True, inline="always")
@@ -288,6 +311,14 @@ def altitude_pid(
     return f
 
 
+@njit(cache=True, inline="always")
+def _restart_angle_estimates(state: np.ndarray, meas: np.ndarray) -> None:
+    """The gyro-aided estimates at the measured angles (yaw unwrapped, as the law sees it)."""
+    state[S_ANGLE_EST + 0] = meas[M_PHI]
+    state[S_ANGLE_EST + 1] = meas[M_THETA]
+    state[S_ANGLE_EST + 2] = state[S_YAW_UNWRAP]
+
+
 @hot
 def reset_state(state: np.ndarray, meas: np.ndarray, theta0: np.ndarray) -> None:
     """Reference models start at the measured state; Θ̂ at ``theta0``; PID integrator at 0."""
@@ -302,18 +333,21 @@ def reset_state(state: np.ndarray, meas: np.ndarray, theta0: np.ndarray) -> None
         state[S_THETA + i] = theta0[i]
     state[S_YAW_RAW] = meas[M_PSI]
     state[S_YAW_UNWRAP] = meas[M_PSI]
+    _restart_angle_estimates(state, meas)
     state[S_INIT] = 1.0
 
 
 @hot
 def resync_reference(state: np.ndarray, meas: np.ndarray) -> None:
-    """Put every reference model at the measured state (recovery after a link loss)."""
+    """Put every reference model at the measured state (recovery after a link loss), and
+    restart the angle estimates there: one rate sample cannot integrate over the gap."""
     state[S_XM + 0] = meas[M_PHI]
     state[S_XM + 1] = meas[M_PHI_D]
     state[S_XM + 2] = meas[M_THETA]
     state[S_XM + 3] = meas[M_THETA_D]
     state[S_XM + 4] = state[S_YAW_UNWRAP]
     state[S_XM + 5] = meas[M_PSI_D]
+    _restart_angle_estimates(state, meas)
 
 
 @hot
@@ -358,12 +392,16 @@ def control_step_into(
     psi_d = meas[M_PSI_D]
     if adapt and state[S_RM_DT] != dt:
         _ref_model_transition(axp, state, dt)
+    # The filter runs while adaptation is frozen too: it is sensing, not learning.
+    phi = gyro_aided_angle(axp, state, AX_ROLL, meas[M_PHI], phi_d, dt)
+    theta = gyro_aided_angle(axp, state, AX_PITCH, meas[M_THETA], theta_d, dt)
+    psi = gyro_aided_angle(axp, state, AX_YAW, psi, psi_d, dt)
     # Regressors Φi of (18)-(20): the coupling terms.
     u_out[U_TX] = axis_step(
-        axp, state, AX_ROLL, meas[M_PHI], phi_d, cmd[C_R_ROLL], theta_d * psi_d, dt, adapt, diag
+        axp, state, AX_ROLL, phi, phi_d, cmd[C_R_ROLL], theta_d * psi_d, dt, adapt, diag
     )
     u_out[U_TY] = axis_step(
-        axp, state, AX_PITCH, meas[M_THETA], theta_d, cmd[C_R_PITCH], phi_d * psi_d, dt, adapt, diag
+        axp, state, AX_PITCH, theta, theta_d, cmd[C_R_PITCH], phi_d * psi_d, dt, adapt, diag
     )
     u_out[U_TZ] = axis_step(
         axp, state, AX_YAW, psi, psi_d, cmd[C_R_YAW], phi_d * theta_d, dt, adapt, diag
@@ -398,6 +436,7 @@ __all__ = [
     "axis_step",
     "control_step",
     "control_step_into",
+    "gyro_aided_angle",
     "reset_state",
     "resync_reference",
     "wrap_pi",
