@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,8 +153,13 @@ def run_case(
     base: ExperimentConfig | None = None,
     duration_s: float = DURATION_S,
     trace: bool = False,
+    shape_output: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> dict[str, Any]:
     """One flight of ``case`` by ``law`` with ``seed``: its metrics as plain data.
+
+    ``shape_output(u, meas)``, if given, may rewrite each setpoint u = [F, τx, τy, τz] in
+    place between the controller and the plant, seeing the measurement the controller saw
+    (benchmarks/f450_actuators.py tries compensators and an identification with it).
 
     ``true_angle_rms``: per axis, rms over t >= the case's window of (true angle - reference
     model angle), rad; ``true_e_rms``: the same of ‖x - xm‖ (angle and rate); their worst
@@ -200,7 +206,10 @@ def run_case(
         if est_tr is not None and u_tr is not None:
             est_tr[k] = est
             u_tr[k] = u
-        if not plant.step(SP_ACTUATOR, u.copy(), n_phys) or not np.all(np.isfinite(x)):
+        u = u.copy()
+        if shape_output is not None:
+            shape_output(u, meas)
+        if not plant.step(SP_ACTUATOR, u, n_phys) or not np.all(np.isfinite(x)):
             crashed = True
             break
     w = err[round(c.window_s / h) :]
