@@ -25,6 +25,7 @@ from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.links import LinkSpec, parse_link
 from quadmrac_offboard.common.stream_relay import StreamRelay
 from quadmrac_offboard.common.transports import MAX_BACKLOG, SerialTransport
+from quadmrac_offboard.common.udp import free_udp_port
 from tests.test_links import _fly
 
 
@@ -75,6 +76,26 @@ def test_fly_against_the_sim_listening_on_tcp(tmp_path: Path) -> None:
     stream = json.loads(rep.read_text())["links"]["onboard"]["stream"]
     assert stream["link"] == bind and stream["frames_to_udp"] > 600
     assert stream["strangers"] == stream["dropped_to_udp"] == stream["dropped_to_stream"] == 0
+    assert stream["transport"]["connects"] == 1 and stream["transport"]["dropped_writes"] == 0
+
+
+def test_the_sim_connects_out_to_fly_listening_on_tcp(tmp_path: Path) -> None:
+    """`sim --bind tcp:` (the vehicle calls the controller, as a router's TCP client does)
+    against `fly --connect tcpin:`, in lockstep; the vehicle starts first and waits."""
+    port = _free_tcp_port()
+    bind = f"tcp:127.0.0.1:{port}"
+    args = ("sim", "--bind", bind, "--gcs", "none", "--config", "demo", "--clock", "lockstep")
+    with _service(tmp_path, "sim", *args) as rep:
+        assert f"calling {bind} (not up yet: retrying)" in _banner(tmp_path, "sim")
+        s = _fly(tmp_path, f"tcpin:127.0.0.1:{port}")
+    assert s["phase"] == "DONE" and s["samples"] > 600
+    link = s["link"]
+    assert isinstance(link, dict) and link["stream"]["connects"] == 1
+    stream = json.loads(rep.read_text())["links"]["onboard"]["stream"]
+    assert stream["link"] == bind and stream["frames_to_udp"] > 600
+    # its boot heartbeats went nowhere while fly was not up: dropped and counted
+    t = stream["transport"]
+    assert t["connects"] == 1 and t["reconnects"] == 0 and t["offline_writes"] > 0
 
 
 def _pty() -> tuple[int, int]:
@@ -96,22 +117,54 @@ def _bridge(a: int, b: int, stop: threading.Event) -> None:
             os.write(b if x == a else a, data)
 
 
-def test_fly_against_the_sim_on_a_serial_line(tmp_path: Path) -> None:
+@contextmanager
+def _null_modem() -> Iterator[tuple[str, str]]:
+    """Two serial ports (pty slaves) joined by a null-modem cable: their device paths."""
     (ma, sa), (mb, sb) = _pty(), _pty()
     stop = threading.Event()
     th = threading.Thread(target=_bridge, args=(ma, mb, stop), daemon=True)
     th.start()
-    bind = f"serial://{os.ttyname(sa)}:921600"  # MAVSDK style on the vehicle's side
     try:
-        with _service(tmp_path, "sim", "sim", "--bind", bind, "--gcs", "none", "--config", "demo"):
-            assert f"on {bind}" in _banner(tmp_path, "sim")
-            s = _fly(tmp_path, f"{os.ttyname(sb)},921600")  # pymavlink style on the other
+        yield os.ttyname(sa), os.ttyname(sb)
     finally:
         stop.set()
         th.join(timeout=5)
         for fd in (ma, sa, mb, sb):
             os.close(fd)
+
+
+def test_fly_against_the_sim_on_a_serial_line(tmp_path: Path) -> None:
+    with _null_modem() as (vehicle, other):
+        bind = f"serial://{vehicle}:921600"  # MAVSDK style on the vehicle's side
+        with _service(tmp_path, "sim", "sim", "--bind", bind, "--gcs", "none", "--config", "demo"):
+            assert f"on {bind}" in _banner(tmp_path, "sim")
+            s = _fly(tmp_path, f"{other},921600")  # pymavlink style on the other
     assert s["phase"] == "DONE" and s["samples"] > 600
+
+
+def test_fly_through_the_fault_proxy_on_a_serial_line(tmp_path: Path) -> None:
+    """vehicle (sim on a pty) = null modem = proxy (--listen the other pty) -> UDP -> fly:
+    the proxy's serial side, in lockstep."""
+    ctl = free_udp_port()
+    with _null_modem() as (vehicle, other):
+        sim_args = ("sim", "--bind", f"{vehicle},921600", "--gcs", "none")
+        sim_args += ("--config", "demo", "--clock", "lockstep")
+        line = f"serial://{other}:921600"
+        proxy_args = ("faults", "--profile", "clean", "--listen", line)
+        proxy_args += ("--controller", f"127.0.0.1:{ctl}")
+        with _service(tmp_path, "sim", *sim_args), _service(tmp_path, "proxy", *proxy_args) as rep:
+            assert f"vehicle side on {line}" in _banner(tmp_path, "proxy")
+            s = _fly(tmp_path, f"udpin:127.0.0.1:{ctl}")
+    assert s["phase"] == "DONE" and s["samples"] > 600
+    doc = json.loads(rep.read_text())
+    assert set(doc["streams"]) == {"--listen"}
+    serial, down, up = doc["streams"]["--listen"], doc["down"], doc["up"]
+    assert serial["transport"]["kind"] == "serial" and serial["junk_bytes"] == 0
+    # one datagram a frame, every one delivered (clean), but for those still on their way
+    assert 0 <= serial["frames_to_udp"] - down["offered"] <= 20 and down["offered"] > 600
+    assert down["delivered"] == down["offered"] and up["delivered"] == up["offered"]
+    assert 0 <= up["offered"] - serial["datagrams_to_stream"] <= 20 and up["offered"] > 300
+    assert serial["dropped_to_stream"] == serial["transport"]["offline_writes"] == 0
 
 
 def test_fly_through_the_fault_proxy_with_stream_sides(tmp_path: Path) -> None:
@@ -256,9 +309,6 @@ def test_bad_stream_sides_are_one_line_naming_the_flag(tmp_path: Path) -> None:
     assert "--bind /dev/no_such_tty,57600: cannot open /dev/no_such_tty: No such file" in err
     err = _refused("sim", "--bind", "tcpin:127.0.0.1:5760", "--remote", "127.0.0.1:14540")
     assert "--remote" in err and "leave --remote out" in err
-    closed = _free_tcp_port()
-    err = _refused("faults", "--profile", "clean", "--listen", f"tcp:127.0.0.1:{closed}")
-    assert f"--listen tcp:127.0.0.1:{closed}:" in err
     err = _refused(
         "faults",
         "--profile",

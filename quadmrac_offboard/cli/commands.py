@@ -224,11 +224,16 @@ def _serve(
     return report
 
 
-def _stream_verb(spec: Any) -> str:
-    """How a banner says where a stream link is, as the user typed it."""
+def _stream_verb(relay: Any) -> str:
+    """How a banner says where a relay's stream link is, as the user typed it."""
+    spec = relay.spec
     if spec.listens:
         return f"listening on {spec.text}"
-    return f"connected to {spec.text}" if spec.kind == "tcp" else f"on {spec.text}"
+    if spec.kind != "tcp":
+        return f"on {spec.text}"
+    if relay.stream.connected:
+        return f"connected to {spec.text}"
+    return f"calling {spec.text} (not up yet: retrying)"
 
 
 def sim(args: argparse.Namespace) -> int:
@@ -315,7 +320,7 @@ def _run_sim(
             offboard = f"listening on {args.bind}, sending to {args.remote or SIM_REMOTE}"
         else:
             local = server.endpoint.local
-            offboard = f"{_stream_verb(relay.relay.spec)} (relayed to {local[0]}:{local[1]})"
+            offboard = f"{_stream_verb(relay.relay)} (relayed to {local[0]}:{local[1]})"
         LOG.info(
             "%s plant, %s clock, %s; ground-station link %s; Ctrl-C to stop",
             args.backend,
@@ -442,7 +447,7 @@ async def _open_proxy(args: argparse.Namespace, proxy: Any, relays: dict[str, An
 
 
 def _side(text: str, relay: Any, udp_note: str = "") -> str:
-    return text + udp_note if relay is None else _stream_verb(relay.spec)
+    return text + udp_note if relay is None else _stream_verb(relay)
 
 
 # ---------------------------------------------------------------- fly, replay, demo

@@ -8,7 +8,9 @@ gate) it does per frame; each datagram from the peer goes onto the stream as it 
 Datagrams from any other address are dropped: the relay's port is on 127.0.0.1, but a
 local process must not be able to write onto the serial line through it. Both directions
 are bounded: the stream's own backlog (transports.MAX_BACKLOG) and the UDP socket's send
-buffer, past which frames are dropped and counted, never queued.
+buffer, past which frames are dropped and counted, never queued. A TCP client stream
+calls its peer again when the connection is refused or lost (common/transports.py); in
+the meantime what the core sends is dropped and counted.
 """
 
 from __future__ import annotations
@@ -93,6 +95,7 @@ class StreamRelay:
             "udp": f"{self.udp.local[0]}:{self.udp.local[1]}",
             **asdict(self.stats),
             "dropped_to_stream": self.stream.dropped,
+            "transport": self.stream.stats(),  # reconnects, and writes dropped while offline
         }
 
 

@@ -6,6 +6,13 @@ UDP datagrams as they come, and for the stream transports (TCP, serial) the stre
 at frame boundaries, a frame split across reads kept until its end arrives
 (:class:`StreamFrames`). ``send(data, peer)`` writes to a peer (a UDP address) or, on a
 stream, to the other end. No MAVLink parsing here beyond frame lengths.
+
+An outgoing TCP link (``tcp:``) keeps itself connected, as MAVSDK's and pymavlink's TCP
+clients do for a SITL that restarts: a peer not up yet, or one that closes or resets the
+connection, is called again after 0.25 s, doubling to 2 s, for as long as the link is
+open. One log line per change of state (connected; cannot connect, retrying; lost,
+reconnecting; reconnected), none per attempt. Writes while no peer is connected are
+dropped and counted (``offline``), never queued.
 """
 
 from __future__ import annotations
@@ -15,6 +22,8 @@ import asyncio
 import contextlib
 import logging
 import os
+import socket
+import time
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -30,6 +39,12 @@ READ_SIZE = 4096
 # it a write is dropped whole and counted. Memory stays bounded, and stale setpoints are
 # not queued behind a link that cannot carry them (8 KB: 90 ms at 921600 baud).
 MAX_BACKLOG = 8192
+RETRY_FIRST_S = 0.25  # a restarting peer listens again within a fraction of a second
+RETRY_MAX_S = 2.0
+ATTEMPT_TIMEOUT_S = 5.0  # a host that drops SYNs: the next attempt, not a hung link
+# A connection that ends this soon with nothing received (a listener that serves someone
+# else and closes the newcomer) is a refused attempt, not a connection that was up.
+SETTLE_S = 1.0
 
 
 class Transport(Protocol):
@@ -120,37 +135,66 @@ class UdpTransport:
 
 
 class StreamTransport(abc.ABC):
-    """Shared by TCP and serial: a reader task feeding whole frames to ``on_data``."""
+    """Shared by TCP and serial: a reader task feeding whole frames to ``on_data``, and the
+    counters of what could not be written."""
 
     def __init__(self, spec: LinkSpec) -> None:
         self.spec = spec
         self.local: Addr = ("", 0)
         self.peer: Addr = (str(spec), 0)
         self._writer: Any = None
-        self._task: asyncio.Task[None] | None = None
+        self._task: asyncio.Task[Any] | None = None
         self.dropped = 0  # writes dropped because the backlog was full
         self.dropped_bytes = 0
+        self.offline = 0  # writes dropped because no peer was connected
+        self.offline_bytes = 0
+        self.connects = 0  # connections made or clients taken (a serial port: its opening)
+        self.disconnects = 0
 
     @abc.abstractmethod
     async def open(self, on_data: OnData) -> None:
         """Connect, listen or open the port; start feeding ``on_data``."""
 
-    def _start_reader(self, reader: asyncio.StreamReader, on_data: OnData) -> None:
+    async def _pump(
+        self,
+        reader: asyncio.StreamReader,
+        on_data: OnData,
+        on_first: Callable[[], None] | None = None,
+    ) -> None:
+        """Feed whole frames until the connection ends (``on_first``: when the peer first
+        speaks on it)."""
         frames = StreamFrames()
-
-        async def pump() -> None:
-            while True:
+        got = False
+        while True:
+            try:
                 data = await reader.read(READ_SIZE)
-                if not data:
-                    LOG.warning("%s: the other end closed the connection", self.spec)
-                    if self._writer is not None:  # so that a listener takes the next client
-                        self._writer.close()
-                    return
-                whole = frames.push(data)
-                if whole:
-                    on_data(whole, self.peer)
+            except OSError as exc:  # a reset: as much an end as a close
+                self._lost(f"{exc.strerror or exc}")
+                return
+            if not data:
+                self._lost("the other end closed the connection")
+                return
+            if not got:
+                got = True
+                if on_first is not None:
+                    on_first()
+            whole = frames.push(data)
+            if whole:
+                on_data(whole, self.peer)
 
-        self._task = asyncio.get_running_loop().create_task(pump())
+    def _lost(self, why: str) -> None:
+        LOG.warning("%s: %s", self.spec, why)
+        self.disconnects += 1
+        if self._writer is not None:  # so that a listener takes the next client
+            self._writer.close()
+
+    def _start_reader(self, reader: asyncio.StreamReader, on_data: OnData) -> None:
+        self._task = asyncio.get_running_loop().create_task(self._pump(reader, on_data))
+
+    @property
+    def connected(self) -> bool:
+        w = self._writer
+        return w is not None and not w.is_closing()
 
     def pending(self) -> int:
         """Bytes written and not yet sent."""
@@ -164,10 +208,29 @@ class StreamTransport(abc.ABC):
         self.dropped_bytes += len(data)
         return False
 
+    def _drop_offline(self, data: bytes) -> None:
+        self.offline += 1
+        self.offline_bytes += len(data)
+
     def send(self, data: bytes, peer: Addr | None = None) -> None:
-        w = self._writer
-        if w is not None and not w.is_closing() and self._room_for(data):
-            w.write(data)
+        if not self.connected:
+            self._drop_offline(data)
+        elif self._room_for(data):
+            self._writer.write(data)
+
+    def stats(self) -> dict[str, Any]:
+        """The link's counters (the fly summary's ``link.stream``, a relay's ``transport``)."""
+        return {
+            "kind": self.spec.kind,
+            "connected": self.connected,
+            "connects": self.connects,
+            "reconnects": max(0, self.connects - 1),
+            "disconnects": self.disconnects,
+            "dropped_writes": self.dropped,
+            "dropped_bytes": self.dropped_bytes,
+            "offline_writes": self.offline,
+            "offline_bytes": self.offline_bytes,
+        }
 
     def close(self) -> None:
         if self._task is not None:
@@ -179,33 +242,118 @@ class StreamTransport(abc.ABC):
 
 class TcpTransport(StreamTransport):
     """TCP: ``tcp`` connects to its address (as mavlink-router or a PX4 SITL TCP port
-    expects); ``tcpin`` listens and serves one client at a time."""
+    expects) and keeps calling it while the link is open; ``tcpin`` listens and serves one
+    client at a time."""
 
     def __init__(self, spec: LinkSpec) -> None:
         super().__init__(spec)
         self._server: Any = None
+        self._settled = False  # this connection is up (it spoke, or lasted SETTLE_S)
+        self._failing = False  # down, and that has been said
+        self._down_since: float | None = None
+        self._offline_at_down = 0
 
     async def open(self, on_data: OnData) -> None:
         if self.spec.kind == "tcp":
-            reader, self._writer = await asyncio.open_connection(self.spec.host, self.spec.port)
             self.peer = (self.spec.host, self.spec.port)
-            self._note_local()
-            self._start_reader(reader, on_data)
+            try:
+                reader: asyncio.StreamReader | None = await self._attempt()
+            except socket.gaierror:  # a name that does not resolve: a mistake, not a late peer
+                raise
+            except OSError as exc:
+                reader = None
+                # asyncio's text for a refusal is "Connect call failed (addr)": the errno says why
+                why = os.strerror(exc.errno) if exc.errno else str(exc)
+                self._down(f"cannot connect ({why})")
+            loop = asyncio.get_running_loop()
+            self._task = loop.create_task(self._keep_connected(reader, on_data))
             return
 
         def client(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
             # one partner at a time, as a serial line has; the next once it has gone
-            if self._writer is not None and not self._writer.is_closing():
+            if self.connected:
                 writer.close()
                 return
             self._writer = writer
             name = writer.get_extra_info("peername")
             self.peer = (str(name[0]), int(name[1])) if name else self.peer
+            self.connects += 1
+            LOG.info("%s: client %s:%d connected", self.spec, *self.peer)
             self._start_reader(reader, on_data)
 
         self._server = await asyncio.start_server(client, self.spec.host, self.spec.port)
         sock = self._server.sockets[0].getsockname()
         self.local = (str(sock[0]), int(sock[1]))
+
+    async def _attempt(self) -> asyncio.StreamReader:
+        """One call to the peer; OSError if it does not answer."""
+        connecting = asyncio.open_connection(self.spec.host, self.spec.port)
+        try:
+            reader, self._writer = await asyncio.wait_for(connecting, ATTEMPT_TIMEOUT_S)
+        except TimeoutError:
+            raise OSError(f"no answer in {ATTEMPT_TIMEOUT_S:g} s") from None
+        self._settled = False
+        self._note_local()
+        return reader
+
+    async def _keep_connected(self, reader: asyncio.StreamReader | None, on_data: OnData) -> None:
+        loop = asyncio.get_running_loop()
+        delay = RETRY_FIRST_S
+        while True:
+            if reader is not None:
+                settle = loop.call_later(SETTLE_S, self._settle)
+                await self._pump(reader, on_data, self._settle)
+                settle.cancel()
+                reader = None
+                if self._settled:  # it was up: a restarting peer is back soon
+                    delay = RETRY_FIRST_S
+            await asyncio.sleep(delay)
+            delay = min(2 * delay, RETRY_MAX_S)
+            try:
+                reader = await self._attempt()
+            except OSError as exc:  # said once, when the link went down
+                LOG.debug("%s: %s", self.spec, exc)
+
+    def _settle(self) -> None:
+        if self._settled or not self.connected:
+            return
+        self._settled = True
+        self.connects += 1
+        if self._down_since is None:
+            LOG.info("%s: connected", self.spec)
+        else:
+            LOG.info(
+                "%s: %s after %.1f s (%d writes dropped meanwhile)",
+                self.spec,
+                "reconnected" if self.connects > 1 else "connected",
+                time.monotonic() - self._down_since,
+                self.offline - self._offline_at_down,
+            )
+        self._failing = False
+        self._down_since = None
+
+    def _down(self, why: str) -> None:
+        """No connection: said once, however many attempts fail after it."""
+        if self._down_since is None:
+            self._down_since = time.monotonic()
+            self._offline_at_down = self.offline
+        if not self._failing:
+            self._failing = True
+            LOG.warning("%s: %s; retrying every %g s at most", self.spec, why, RETRY_MAX_S)
+
+    def _lost(self, why: str) -> None:
+        if self.spec.kind == "tcpin":
+            super()._lost(f"{why}; waiting for the next client")
+            return
+        if self._writer is not None:
+            self._writer.close()
+        if self._settled:
+            self.disconnects += 1
+            self._failing = True  # "lost, reconnecting" says it; the attempts are silent
+            self._down_since, self._offline_at_down = time.monotonic(), self.offline
+            LOG.warning("%s: connection lost (%s); reconnecting", self.spec, why)
+        else:  # closed before it was up: a refused attempt
+            self._down(f"{why} at once")
 
     def _note_local(self) -> None:
         name = self._writer.get_extra_info("sockname") if self._writer is not None else None
@@ -228,6 +376,7 @@ class SerialTransport(StreamTransport):
         super().__init__(spec)
         self._port: Any = None
         self._out = bytearray()
+        self._gone = False  # the device went away (unplugged): not reopened
 
     async def open(self, on_data: OnData) -> None:
         import serial
@@ -238,6 +387,7 @@ class SerialTransport(StreamTransport):
             why = os.strerror(exc.errno) if isinstance(exc.errno, int) else str(exc)
             raise OSError(exc.errno, f"cannot open {self.spec.device}: {why}") from None
         self.local = (self.spec.device, self.spec.baud)
+        self.connects = 1
         loop = asyncio.get_running_loop()
         frames = StreamFrames()
         port = self._port
@@ -246,7 +396,7 @@ class SerialTransport(StreamTransport):
             try:
                 data = port.read(port.in_waiting or 1)
             except Exception as exc:  # the device went away
-                LOG.warning("%s: %s", self.spec, exc)
+                self._went_away(str(exc))
                 loop.remove_reader(port.fileno())
                 return
             whole = frames.push(bytes(data))
@@ -255,11 +405,24 @@ class SerialTransport(StreamTransport):
 
         loop.add_reader(port.fileno(), readable)
 
+    @property
+    def connected(self) -> bool:
+        return self._port is not None and not self._gone
+
+    def _went_away(self, why: str) -> None:
+        if not self._gone:
+            self._gone = True
+            self.disconnects += 1
+            LOG.warning("%s: %s", self.spec, why)
+
     def pending(self) -> int:
         return len(self._out)
 
     def send(self, data: bytes, peer: Addr | None = None) -> None:
-        if self._port is None or not self._room_for(data):
+        if not self.connected:
+            self._drop_offline(data)
+            return
+        if not self._room_for(data):
             return
         waiting = bool(self._out)
         self._out += data
@@ -276,7 +439,7 @@ class SerialTransport(StreamTransport):
         except BlockingIOError:
             n = 0
         except OSError as exc:  # the device went away
-            LOG.warning("%s: write failed: %s", self.spec, exc)
+            self._went_away(f"write failed: {exc}")
             self._out.clear()
             loop.remove_writer(fd)
             return

@@ -28,7 +28,12 @@ from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.links import LinkSpec, parse_link
 from quadmrac_offboard.common.source_gate import SourceGate
 from quadmrac_offboard.common.tlog import AnchoredClock, TlogWriter
-from quadmrac_offboard.common.transports import Transport, UdpTransport, transport_for
+from quadmrac_offboard.common.transports import (
+    StreamTransport,
+    Transport,
+    UdpTransport,
+    transport_for,
+)
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard.latency import LatencyHistogram
@@ -438,6 +443,8 @@ class FlyApp:
             "impostor_frames": self.impostor_frames,
             "others": self.gate.stats(),
         }
+        if isinstance(self.transport, StreamTransport):  # TCP or serial: its own drops
+            doc["link"]["stream"] = self.transport.stats()
         if isinstance(self.endpoint, FaultyEndpoint):
             doc["link"]["faults"] = {"profile": self.fault_profile, **self.endpoint.stats()}
         doc["latency_us"] = {
