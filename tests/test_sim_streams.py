@@ -147,10 +147,10 @@ def test_fly_through_the_fault_proxy_on_a_serial_line(tmp_path: Path) -> None:
     the proxy's serial side, in lockstep."""
     ctl = free_udp_port()
     with _null_modem() as (vehicle, other):
-        sim_args = ("sim", "--bind", f"{vehicle},921600", "--gcs", "none")
+        sim_args: tuple[str, ...] = ("sim", "--bind", f"{vehicle},921600", "--gcs", "none")
         sim_args += ("--config", "demo", "--clock", "lockstep")
         line = f"serial://{other}:921600"
-        proxy_args = ("faults", "--profile", "clean", "--listen", line)
+        proxy_args: tuple[str, ...] = ("faults", "--profile", "clean", "--listen", line)
         proxy_args += ("--controller", f"127.0.0.1:{ctl}")
         with _service(tmp_path, "sim", *sim_args), _service(tmp_path, "proxy", *proxy_args) as rep:
             assert f"vehicle side on {line}" in _banner(tmp_path, "proxy")
@@ -309,6 +309,12 @@ def test_bad_stream_sides_are_one_line_naming_the_flag(tmp_path: Path) -> None:
     assert "--bind /dev/no_such_tty,57600: cannot open /dev/no_such_tty: No such file" in err
     err = _refused("sim", "--bind", "tcpin:127.0.0.1:5760", "--remote", "127.0.0.1:14540")
     assert "--remote" in err and "leave --remote out" in err
+    # a TCP peer not up yet is waited for (tests/test_stream_reconnect.py); a name that
+    # does not resolve is a mistake, said at once
+    err = _refused("faults", "--profile", "clean", "--listen", "tcp:no-such-host.invalid:5760")
+    assert "--listen: unknown host 'no-such-host.invalid'" in err
+    err = _refused("sim", "--bind", "tcp:no-such-host.invalid:5760", "--gcs", "none")
+    assert "--bind: unknown host 'no-such-host.invalid'" in err
     err = _refused(
         "faults",
         "--profile",

@@ -5,9 +5,12 @@ away and comes back on the same port, a listener busy with someone else. Real so
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
+import select
 import socket
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,9 +20,12 @@ import pytest
 from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.links import parse_link
 from quadmrac_offboard.common.transports import TcpTransport
+from tests.sim_process import SimProcess
+from tests.test_links import _fly
 from tests.test_sim_streams import _banner, _free_tcp_port, _service
 
 LOGGER = "quadmrac_offboard.common.transports"
+CUT = 80_000  # bytes to fly: in lockstep, about 2 s into its 3 s flight
 FRAME = MavCodec(1, 1).pack(MavCodec(1, 1).mav.heartbeat_encode(2, 12, 0, 0, 3, 3))
 
 
@@ -167,7 +173,7 @@ def test_the_proxy_calls_a_vehicle_that_is_not_up_yet(tmp_path: Path) -> None:
     ctl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # the controller's port
     ctl.bind(("127.0.0.1", 0))
     ctl.settimeout(10)
-    proxy = ("faults", "--profile", "clean", "--listen", f"tcp:127.0.0.1:{port}")
+    proxy: tuple[str, ...] = ("faults", "--profile", "clean", "--listen", f"tcp:127.0.0.1:{port}")
     proxy += ("--controller", f"127.0.0.1:{ctl.getsockname()[1]}")
     sim = ("sim", "--bind", f"tcpin:127.0.0.1:{port}", "--gcs", "none", "--config", "demo")
     try:
@@ -186,3 +192,70 @@ def test_the_proxy_calls_a_vehicle_that_is_not_up_yet(tmp_path: Path) -> None:
     said = [x for x in (tmp_path / "proxy.err").read_text().splitlines() if "tcp:127" in x]
     assert sum("cannot connect (Connection refused)" in x for x in said) == 1, said
     assert sum(": connected after" in x for x in said) == 1, said
+
+
+def _serve_twice(port: int, udp: socket.socket, vehicle: tuple[str, int], cut: int) -> list[int]:
+    """A TCP peer between fly (its client) and the vehicle's UDP port that goes away once
+    it has passed ``cut`` bytes to fly (its listener and the connection closed), is down
+    for 0.1 s, and comes back on the same port. The bytes passed to fly per connection."""
+    passed: list[int] = []
+    for n in range(2):
+        with socket.create_server(("127.0.0.1", port)) as srv:  # SO_REUSEADDR: same port
+            srv.settimeout(20)
+            conn, _ = srv.accept()
+            to_fly = 0
+            with conn:
+                while n == 1 or to_fly < cut:
+                    r, _, _ = select.select([conn, udp], [], [], 5)
+                    if not r:
+                        break
+                    if udp in r:
+                        data = udp.recv(65535)
+                        conn.sendall(data)
+                        to_fly += len(data)
+                    if conn in r:
+                        data = conn.recv(65535)
+                        if not data:
+                            break
+                        udp.sendto(data, vehicle)
+        passed.append(to_fly)
+        time.sleep(0.1)
+        udp.setblocking(False)  # a peer that restarts has none of the old datagrams
+        with contextlib.suppress(BlockingIOError):
+            while udp.recv(65535):
+                pass
+        udp.setblocking(True)
+    return passed
+
+
+def test_fly_on_tcp_reconnects_when_its_peer_restarts(tmp_path: Path) -> None:
+    """fly --connect tcp: to a peer that goes away mid-flight and comes back on the same
+    port: fly calls again, frames flow again, the flight completes, and the summary counts
+    the reconnect. The vehicle is in lockstep, so its clock waits out the gap."""
+    sim = SimProcess(tmp_path, "--config", "demo", "--clock", "lockstep")
+    udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    udp.bind(("127.0.0.1", sim.client_port))  # where the vehicle sends
+    port = _free_tcp_port()
+    passed: list[int] = []
+
+    def serve() -> None:
+        passed.extend(_serve_twice(port, udp, ("127.0.0.1", sim.port), CUT))
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        s = _fly(tmp_path, f"tcp:127.0.0.1:{port}")
+    finally:
+        th.join(timeout=10)
+        sim.stop()
+        udp.close()
+    assert s["phase"] == "DONE" and s["samples"] > 600
+    link = s["link"]
+    assert isinstance(link, dict)
+    stream = link["stream"]
+    assert stream["connects"] == 2 and stream["reconnects"] == 1 and stream["disconnects"] == 1
+    assert stream["offline_writes"] > 0 and stream["dropped_writes"] == 0  # the gap's setpoints
+    assert len(passed) == 2 and passed[0] >= CUT and passed[1] > 20_000  # frames flowed again
+    events = s["events"]
+    assert isinstance(events, list)
+    assert [e["kind"] for e in events].count("link_recovered") == 1
