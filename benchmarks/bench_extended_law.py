@@ -54,6 +54,12 @@ VARIANTS: dict[str, tuple[str, bool, float]] = {
         1.0,
     ),
     "noise_free": ("no sensor noise (one flight)", False, 0.0),
+    "full": (
+        "0.08 rad angle noise, gyro-aided angle on every law, and for the extended law the "
+        "actuators identified in flight (mrac.actuator.identify), seeds 101-108",
+        True,
+        1.0,
+    ),
 }
 
 
@@ -67,7 +73,10 @@ def flights(seeds: tuple[int, ...], variant: str) -> list[dict[str, Any]]:
     rows = []
     for case in CASES:
         for law in LAWS:
-            runs = [run_case(case, law, s, base) for s in seeds]
+            cfg = base
+            if variant == "full" and law == "extended":  # the paper's law cannot (build.py)
+                cfg = base.replace(mrac__actuator__identify=[True] * 3)
+            runs = [run_case(case, law, s, cfg) for s in seeds]
             row = median_row(runs)
             row["noise"] = noise
             row["variant"] = variant
@@ -96,7 +105,16 @@ def paper_scenario() -> list[dict[str, Any]]:
             ms = simulate_batch(cfgs)
             ang = np.array([[m.axes[a].e_true_angle_rms for a in AXES] for m in ms])
             med[law] = np.median(ang, axis=0)
+            if law == "extended":  # and with the gyro-aided angle and the actuator model
+                full = [
+                    c.replace(mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3)
+                    for c in cfgs
+                ]
+                ms = simulate_batch(full)
+                ang = np.array([[m.axes[a].e_true_angle_rms for a in AXES] for m in ms])
+                med["full"] = np.median(ang, axis=0)
         ratio = med["extended"] / med["paper"]
+        ratio_full = med["full"] / med["paper"]
         row = {
             "sigma": sigma,
             "seeds": list(PAPER_SEEDS),
@@ -105,10 +123,13 @@ def paper_scenario() -> list[dict[str, Any]]:
             },
             "extended_over_paper": dict(zip(AXES, map(float, ratio), strict=True)),
             "worst_ratio": float(np.max(ratio)),
+            "full_over_paper": dict(zip(AXES, map(float, ratio_full), strict=True)),
+            "worst_ratio_full": float(np.max(ratio_full)),
         }
         out.append(row)
         print(
-            f"paper scenario sigma={sigma}: extended/paper per axis {np.round(ratio, 3)}",
+            f"paper scenario sigma={sigma}: extended/paper per axis {np.round(ratio, 3)}, "
+            f"with the gyro-aided angle and the actuator model {np.round(ratio_full, 3)}",
             flush=True,
         )
     return out
@@ -132,10 +153,12 @@ def lag_floor(tau_s: float, step_rad: float = 0.2, edges: int = 2, window_s: flo
     return float(np.sqrt(edges * energy / window_s))
 
 
-def soak() -> dict[str, Any]:
+def soak(full: bool = False) -> dict[str, Any]:
     base = load_config().replace(
         mrac__sigma=0.01, mrac__structure=["extended"] * 3, run__duration_s=SOAK_S
     )
+    if full:  # with the gyro-aided angle and the actuator model
+        base = base.replace(mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3)
     cfgs = [base.replace(run__seed=s) for s in SOAK_SEEDS]
     ms = simulate_batch(cfgs)
     v = controller_for(base, BATCH_OUTPUT)
@@ -149,6 +172,7 @@ def soak() -> dict[str, Any]:
         lo / np.where(lo_box < 0, lo_box, -np.inf), hi / np.where(hi_box > 0, hi_box, np.inf)
     )
     out = {
+        "full": full,
         "duration_s": SOAK_S,
         "seeds": list(SOAK_SEEDS),
         "inside_bounds": inside,
@@ -164,7 +188,7 @@ def soak() -> dict[str, Any]:
         "largest_share_of_box": float(np.max(used)),
     }
     print(
-        f"soak {SOAK_S:g} s x {len(SOAK_SEEDS)} seeds: inside={inside}, "
+        f"soak {SOAK_S:g} s x {len(SOAK_SEEDS)} seeds{' (full)' if full else ''}: inside={inside}, "
         f"largest share of a box {out['largest_share_of_box']:.3f}"
     )
     return out
@@ -208,10 +232,18 @@ def markdown(doc: dict[str, Any]) -> str:
             )
         lines.append("")
     lines += ["## The paper's scenario (5 kHz, 0.1 rad noise, seeds 1-16)", ""]
-    lines += ["| σ | extended / paper's law, roll, pitch, yaw | worst |", "|---|---|---|"]
+    lines += [
+        "| σ | extended / paper's law, roll, pitch, yaw | worst "
+        "| with gyro-aided angle and actuator model | worst |",
+        "|---|---|---|---|---|",
+    ]
     for r in doc["paper_scenario"]:
         ratio = ", ".join(f"{r['extended_over_paper'][ax]:.3f}" for ax in AXES)
-        lines.append(f"| {r['sigma']:g} | {ratio} | {r['worst_ratio']:.3f} |")
+        full = ", ".join(f"{r['full_over_paper'][ax]:.3f}" for ax in AXES)
+        lines.append(
+            f"| {r['sigma']:g} | {ratio} | {r['worst_ratio']:.3f} | {full} "
+            f"| {r['worst_ratio_full']:.3f} |"
+        )
     lines += [
         "",
         "## The F450's lag floor: ‖x − xm‖ of the reference response delivered τ late",
@@ -220,17 +252,22 @@ def markdown(doc: dict[str, Any]) -> str:
         "|---|" + "---|" * len(doc["lag_floor"]),
         "| rms | " + " | ".join(f"{v:.4f}" for v in doc["lag_floor"].values()) + " |",
     ]
-    s = doc["soak"]
-    lines += [
+    for key in ("soak", "soak_full"):
+        lines += _soak_lines(doc[key])
+    return "\n".join(lines) + "\n"
+
+
+def _soak_lines(s: dict[str, Any]) -> list[str]:
+    with_full = ", with the gyro-aided angle and the actuator model" if s["full"] else ""
+    return [
         "",
-        f"## Soak: {s['duration_s']:g} s of Table 1's scenario, "
+        f"## Soak: {s['duration_s']:g} s of Table 1's scenario{with_full}, "
         f"seeds {s['seeds'][0]}-{s['seeds'][-1]}",
         "",
         f"Every estimate inside its box: {s['inside_bounds']}; the largest share of a box used: "
         f"{s['largest_share_of_box']:.3f}; diverged runs: {s['diverged']}.",
         "",
     ]
-    return "\n".join(lines) + "\n"
 
 
 def figures(out: Path) -> list[Path]:
@@ -358,6 +395,7 @@ def main() -> int:
         "flights": [row for v in VARIANTS for row in flights(seeds, v)],
         "paper_scenario": paper_scenario(),
         "soak": soak(),
+        "soak_full": soak(full=True),
         "lag_floor": {str(tau): lag_floor(tau) for tau in (0.02, 0.04, 0.05, 0.054)},
     }
     doc["wall_s"] = time.perf_counter() - t0

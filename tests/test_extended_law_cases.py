@@ -10,11 +10,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.config import bundled_config_path, load_config
 from quadmrac_offboard.control.build import controller_for
 from quadmrac_offboard.control.layout import AXES, N_EXT, P_X_HI, P_X_LO
 from quadmrac_offboard.experiments.simulate import BATCH_OUTPUT, simulate_batch
-from quadmrac_offboard.faults.airframe_cases import CASES, LAWS, median_row, run_case
+from quadmrac_offboard.faults.airframe_cases import (
+    BASE_CONFIG,
+    CASES,
+    LAWS,
+    median_row,
+    run_case,
+)
 
 pytestmark = pytest.mark.slow
 SEEDS = tuple(range(101, 109))
@@ -73,3 +79,23 @@ def test_noise_soak_keeps_every_estimate_in_its_box() -> None:
         assert m.estimates_min is not None and m.estimates_max is not None
         assert np.all(np.array(m.estimates_min) >= lo_box)
         assert np.all(np.array(m.estimates_max) <= hi_box)
+
+
+# The extended law with the gyro-aided angle and the actuators identified in flight: one
+# config for every case, nothing of any airframe in it (docs/extended_mrac.md).
+GYRO = load_config(bundled_config_path(BASE_CONFIG)).replace(mrac__angle_filter_k=[1.0] * 3)
+FULL = GYRO.replace(mrac__actuator__identify=[True] * 3)
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_the_full_controller_meets_every_target_on_the_state_error(case: str) -> None:
+    """‖x − xm‖ (angle and rate), the stricter measure: median over seeds 101-108 of the
+    worst axis within the case's target, every estimate in its box, beside the paper's
+    law with the same sensing (the actuator model needs the extended structure)."""
+    ext = median_row([run_case(case, "extended", s, FULL) for s in SEEDS])
+    paper = median_row([run_case(case, "paper", s, GYRO) for s in SEEDS])
+    med = ext["true_e_rms_max_median"]
+    assert isinstance(med, float)
+    assert med <= CASES[case].target_rad, ext
+    assert ext["inside_bounds"] and not ext["crashed"]
+    assert med < paper["true_e_rms_max_median"]  # type: ignore[operator]

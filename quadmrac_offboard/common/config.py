@@ -141,6 +141,37 @@ class ExtendedLawConfig:
 
 
 @dataclass(frozen=True)
+class ActuatorModelConfig:
+    """The actuators identified in flight and compensated (control/actuator_model.py,
+    docs/extended_mrac.md "The actuator model"): per axis a lag or lead of the rotors is
+    fitted to the measured angular acceleration and inverted. Torque outputs only."""
+
+    identify: tuple[bool, ...] = param(
+        (False, False, False),
+        doc="per axis (roll, pitch, yaw): identify the actuators in flight and compensate "
+        "them (off: the law's torque is sent as it is, as in the paper)",
+        length=3,
+    )
+    forget_s: float = param(
+        20.0, unit="s", doc="forgetting time of the fit: older samples weigh e^(-age/this)", gt=0
+    )
+    lead_filter_s: float = param(
+        0.01,
+        unit="s",
+        doc="time constant the compensated lag is left with: the inverse's gain is about "
+        "lag/this, so smaller is faster and noisier",
+        gt=0,
+    )
+    tau_step_s: float = param(
+        0.01,
+        unit="s",
+        doc="step of the grid of candidate lags (0 to 10 steps)",
+        gt=0,
+        le=0.1,
+    )
+
+
+@dataclass(frozen=True)
 class MracConfig:
     """Per-axis MRAC and its update law (PAPER.md §3)."""
 
@@ -188,6 +219,7 @@ class MracConfig:
         length=3,
     )
     extended: ExtendedLawConfig = field(default_factory=ExtendedLawConfig)
+    actuator: ActuatorModelConfig = field(default_factory=ActuatorModelConfig)
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from quadmrac_offboard.common.errors import ConfigError
 from quadmrac_offboard.control.design import AxisDesign, Bounds, design_axis, ultimate_bounds
 from quadmrac_offboard.control.laws import LAW_CODES
 from quadmrac_offboard.control.layout import (
@@ -28,6 +29,12 @@ from quadmrac_offboard.control.layout import (
     AXES,
     N_ALTP,
     N_AXP,
+    P_ACT_FORGET_S,
+    P_ACT_G_HI,
+    P_ACT_G_LO,
+    P_ACT_ON,
+    P_ACT_TAU_STEP,
+    P_ACT_TF_S,
     P_ADAPT_DT_MAX,
     P_AM00,
     P_AM01,
@@ -294,6 +301,31 @@ def build_controller(
             axp[i] = with_extended(row, ds[i], ext)
     designs = (ds[0], ds[1], ds[2])
     axp[:, P_ANGLE_K] = mrac.angle_filter_k
+    act = mrac.actuator
+    if any(act.identify) and rate_loop_tau is not None:
+        # the rates output's plant is the autopilot's rate loop, not torque -> acceleration
+        raise ConfigError(
+            "<config>",
+            "mrac.actuator.identify",
+            "needs a torque output (offboard.output actuator); the rates output has none",
+        )
+    for i in range(3):
+        if act.identify[i] and STRUCT_CODES[structure[i]] == STRUCT_PAPER:
+            # measured: the paper's law's Θ̂ jumps at the command edges fooled the fit on a
+            # vehicle with 50 ms motors, and the flight diverged (docs/extended_mrac.md)
+            raise ConfigError(
+                "<config>",
+                "mrac.actuator.identify",
+                f"{AXES[i]}: needs mrac.structure 'extended' on that axis, not 'paper'",
+            )
+    axp[:, P_ACT_ON] = [1.0 if on else 0.0 for on in act.identify]
+    axp[:, P_ACT_FORGET_S] = act.forget_s
+    axp[:, P_ACT_TF_S] = act.lead_filter_s
+    axp[:, P_ACT_TAU_STEP] = act.tau_step_s
+    lo_f, hi_f = mrac.extended.lambda_range
+    for i in range(3):
+        lam_i = designs[i].lam
+        axp[i, P_ACT_G_LO], axp[i, P_ACT_G_HI] = sorted((lam_i * lo_f, lam_i * hi_f))
     alt = np.zeros(N_ALTP)
     alt[A_MASS] = plant.mass_kg
     alt[A_G] = plant.g_mps2

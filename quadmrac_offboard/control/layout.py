@@ -44,7 +44,33 @@ EX_DKX0, EX_DKX1, EX_DKR, EX_BIAS = range(N_EXT_STATE)
 # The gyro-aided angle estimate of axis i (step.py: gyro_aided_angles; unused while the
 # axis's P_ANGLE_K is 0, the measured angle then goes to the law as the paper has it).
 S_ANGLE_EST = S_EXT + 3 * N_EXT_STATE
-N_STATE = S_ANGLE_EST + 3
+# The actuator model of axis i (control/actuator_model.py), at S_ACT + N_ACT_STATE i:
+# what it last sent and measured, the model chosen, the least-squares sums shared by every
+# candidate lag, then per candidate j >= 1 its lagged command and its own sums
+# (AC_CAND + N_AC_CAND j + AK_*). Untouched while the axis's P_ACT_ON is 0.
+S_ACT = S_ANGLE_EST + 3
+(
+    AC_U_PREV,  # the command sent last
+    AC_RATE_PREV,  # the rate measured last
+    AC_HAVE,  # 1 once AC_RATE_PREV holds a sample of this flight
+    AC_ACTIVE,  # 1 while a model is compensated
+    AC_J,  # the candidate compensated
+    AC_BETA,  # its feedthrough share β
+    AC_TF,  # the lead filter's target
+    AC_COUNT,  # samples since the last choice
+    AC_SUU,  # forgetting sums of u², u, 1, u·acc, acc, acc²
+    AC_SU,
+    AC_S1,
+    AC_SUY,
+    AC_SY,
+    AC_SYY,
+) = range(14)
+AC_CAND = 14
+AK_T, AK_SUT, AK_STT, AK_ST, AK_STY = range(5)  # per candidate: T_j and its sums
+N_AC_CAND = 5
+N_TAU = 11  # candidate lags 0, 1, ..., 10 x P_ACT_TAU_STEP (0: no lag, u acts at once)
+N_ACT_STATE = AC_CAND + N_AC_CAND * N_TAU
+N_STATE = S_ACT + 3 * N_ACT_STATE
 
 # Per-axis parameter vector (rows of the (3, N_AXP) matrix).
 (
@@ -85,7 +111,15 @@ P_X_HI = 33  # 5 upper bounds
 # Crossover (rad/s) of the gyro-aided angle estimate: the angle the law sees is the
 # integrated rate pulled toward the measured angle at this rate; 0 = the measured angle.
 P_ANGLE_K = 38
-N_AXP = 39
+# The actuator model (control/actuator_model.py): on (1) or off (0), the forgetting time
+# of its fit, the lead filter's time constant, the step of its grid of candidate lags.
+P_ACT_ON = 39
+P_ACT_FORGET_S = 40
+P_ACT_TF_S = 41
+P_ACT_TAU_STEP = 42
+P_ACT_G_LO = 43  # the range a fitted gain g must lie in: the nominal Λ times
+P_ACT_G_HI = 44  # mrac.extended.lambda_range (the extended law's prior on Λ)
+N_AXP = 45
 # Structures (P_STRUCT): the paper's one-parameter law, the full direct MRAC with a bias.
 STRUCT_PAPER = 0
 STRUCT_EXTENDED = 1

@@ -14,6 +14,11 @@ import numpy as np
 from numba import njit
 
 from quadmrac_offboard.common.jit import hot
+from quadmrac_offboard.control.actuator_model import (
+    actuator_command,
+    actuator_observe,
+    actuator_resync,
+)
 from quadmrac_offboard.control.extended_law import extended_axis_step
 from quadmrac_offboard.control.laws import (
     LAW_PROJECTION,
@@ -348,6 +353,8 @@ def resync_reference(state: np.ndarray, meas: np.ndarray) -> None:
     state[S_XM + 4] = state[S_YAW_UNWRAP]
     state[S_XM + 5] = meas[M_PSI_D]
     _restart_angle_estimates(state, meas)
+    for axis in range(3):
+        actuator_resync(state, axis)
 
 
 @hot
@@ -396,6 +403,9 @@ def control_step_into(
     phi = gyro_aided_angle(axp, state, AX_ROLL, meas[M_PHI], phi_d, dt)
     theta = gyro_aided_angle(axp, state, AX_PITCH, meas[M_THETA], theta_d, dt)
     psi = gyro_aided_angle(axp, state, AX_YAW, psi, psi_d, dt)
+    actuator_observe(axp, state, AX_ROLL, phi_d, dt)
+    actuator_observe(axp, state, AX_PITCH, theta_d, dt)
+    actuator_observe(axp, state, AX_YAW, psi_d, dt)
     # Regressors Φi of (18)-(20): the coupling terms.
     u_out[U_TX] = axis_step(
         axp, state, AX_ROLL, phi, phi_d, cmd[C_R_ROLL], theta_d * psi_d, dt, adapt, diag
@@ -406,6 +416,10 @@ def control_step_into(
     u_out[U_TZ] = axis_step(
         axp, state, AX_YAW, psi, psi_d, cmd[C_R_YAW], phi_d * theta_d, dt, adapt, diag
     )
+    # What is sent: the law's torques through the identified actuators' inverse, if any.
+    u_out[U_TX] = actuator_command(axp, state, AX_ROLL, u_out[U_TX], dt)
+    u_out[U_TY] = actuator_command(axp, state, AX_PITCH, u_out[U_TY], dt)
+    u_out[U_TZ] = actuator_command(axp, state, AX_YAW, u_out[U_TZ], dt)
     u_out[U_F] = altitude_pid(alt, state, meas, cmd[C_Z_REF], dt, adapt, diag)
     for k in range(N_U):
         state[S_U_LAST + k] = u_out[k]

@@ -80,6 +80,7 @@ from quadmrac_offboard.control.layout import (
     N_EXT,
     N_MEAS,
     N_STATE,
+    P_ACT_ON,
     P_ADAPT_DT_MAX,
     P_ANGLE_K,
     P_DELTA,
@@ -227,9 +228,13 @@ _SERIES_MAX = 0.02
 def lane_eligible(pl: np.ndarray, axp: np.ndarray) -> bool:
     """Whether a run (plant vector, (3, N_AXP) controller) can run in a lane group: the
     paper's structure on every axis with the measured angles fed back (no gyro-aided
-    estimate), forces held over the step."""
+    estimate) and the law's torque sent (no actuator model), forces held over the step."""
     held = pl[PL_MODEL] == MODEL_DECENTRALIZED or pl[PL_TAU_M] <= 0.0
-    paper = np.all(axp[:, P_STRUCT] == 0.0) and np.all(axp[:, P_ANGLE_K] == 0.0)
+    paper = (
+        np.all(axp[:, P_STRUCT] == 0.0)
+        and np.all(axp[:, P_ANGLE_K] == 0.0)
+        and np.all(axp[:, P_ACT_ON] == 0.0)
+    )
     return bool(held and paper)
 
 

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.control.actuator_model import actuator_models
 from quadmrac_offboard.control.build import controller_for
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import (
@@ -164,7 +165,9 @@ def run_case(
     ``true_angle_rms``: per axis, rms over t >= the case's window of (true angle - reference
     model angle), rad; ``true_e_rms``: the same of ‖x - xm‖ (angle and rate); their worst
     axis as ``*_max``; ``estimate_peak_abs``: per axis the largest |estimate| over the
-    flight (layout.EXT_ESTIMATES: ΔKx0, ΔKx1, ΔKr, Θ̂, d̂); ``inside_bounds``: every
+    flight (layout.EXT_ESTIMATES: ΔKx0, ΔKx1, ΔKr, Θ̂, d̂); ``actuator_models``: per axis
+    the actuator model compensated at the end (control/actuator_model.py: active, tau_s,
+    beta, samples; inactive unless mrac.actuator.identify); ``inside_bounds``: every
     estimate of every extended axis stayed in its projection box at every sample. With
     ``trace``, also ``trace``: arrays ``t_s``, ``err`` (n x 6: true angle and rate - xm per
     axis), ``estimates`` (n x 3 x N_EXT), ``u`` (n x 4), for figures (not JSON-able)."""
@@ -244,6 +247,7 @@ def run_case(
             for ax, row in zip(AXES, ctrl.extended_estimates(), strict=True)
         },
         "inside_bounds": inside,
+        "actuator_models": dict(zip(AXES, actuator_models(ctrl.state, ctrl.axp), strict=True)),
         "wall_s": time.perf_counter() - t0,
     }
     if trace:

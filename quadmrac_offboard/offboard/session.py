@@ -40,15 +40,18 @@ from quadmrac_offboard.common.codec import Frame
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.kinematics import euler_to_quaternion
+from quadmrac_offboard.control.actuator_model import actuator_models
 from quadmrac_offboard.control.build import BUILT_OUTPUTS, axis_bounds, controller_for
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import (
     AX_YAW,
+    AXES,
     D_XM0,
     M_Z,
     M_Z_D,
     N_DA,
     N_MEAS,
+    P_ACT_ON,
     P_ADAPT_DT_MAX,
     S_THETA,
 )
@@ -1041,6 +1044,12 @@ class FlightSession:
             "freezes": rec.freezes,
             "dt_rejected": rec.dt_rejected,
             "measurements_rejected": rec.meas_rejected,
+            # per axis the actuator model compensated at the end (mrac.actuator.identify)
+            "actuators": dict(
+                zip(AXES, actuator_models(self.ctrl.state, self.ctrl.axp), strict=True)
+            )
+            if self.ctrl.axp[:, P_ACT_ON].any()
+            else None,
         }
 
 
