@@ -18,6 +18,7 @@ from quadmrac_offboard.control.layout import (
     AC_BETA,
     AC_CAND,
     AC_J,
+    AC_S1,
     AK_T,
     D_XM0,
     M_PHI,
@@ -161,3 +162,20 @@ def test_over_mavlink_a_vehicle_with_lagged_motors_is_identified_and_flies() -> 
     assert max(r.true_e_rms.values()) < 0.01
     off = fly_virtual(cfg.replace(mrac__actuator__identify=[False] * 3), None, 30.0)
     assert off.summary["actuators"] is None
+
+
+def test_the_fit_pauses_while_adaptation_is_frozen() -> None:
+    c = MracController(controller_for(ON, "actuator"))
+    m = np.zeros(N_MEAS)
+    m[M_Z] = 1.0
+    cmd = np.array([0.1, 0.1, 0.1, 1.0])
+    for k in range(50):
+        m[M_PHI_D] = 0.01 * k
+        c.step(m, cmd, H)
+    weight = c.state[S_ACT + AC_S1]
+    for k in range(50):
+        m[M_PHI_D] = -0.01 * k
+        c.step(m, cmd, H, freeze=True)
+    assert c.state[S_ACT + AC_S1] == weight  # nothing added while frozen
+    c.step(m, cmd, H)
+    assert c.state[S_ACT + AC_S1] > weight

@@ -18,7 +18,7 @@ law's torque: through a first-order filter of P_ACT_TF_S for a lag (which bounds
 inverse's gain at about τ/τf), directly for a lead. Nothing of the vehicle is configured:
 on a plant without actuator dynamics nothing is chosen and u passes unchanged.
 
-Sensing and sending, not learning the law: it runs while adaptation is frozen too.
+The fit pauses while adaptation is frozen (a lost link); the compensation keeps running.
 """
 
 from __future__ import annotations
@@ -149,13 +149,17 @@ def choose(axp: np.ndarray, state: np.ndarray, axis: int, dt: float) -> None:
 
 
 @njit(cache=True, inline="always")
-def actuator_observe(axp: np.ndarray, state: np.ndarray, axis: int, rate: float, dt: float) -> None:
+def actuator_observe(
+    axp: np.ndarray, state: np.ndarray, axis: int, rate: float, dt: float, adapt: bool
+) -> None:
     """Add the sample that ended now (the rate's change since the last one, under the last
-    command sent) to every candidate's fit; choose the model every CHOOSE_EVERY samples."""
+    command sent) to every candidate's fit; choose the model every CHOOSE_EVERY samples.
+    Not while adaptation is frozen (a lost link): the vehicle may then be flying its
+    failsafe, not the commands this fit pairs with its rates."""
     if axp[axis, P_ACT_ON] == 0.0:
         return
     b = _base(axis)
-    if state[b + AC_HAVE] != 0.0:
+    if state[b + AC_HAVE] != 0.0 and adapt:
         acc = (rate - state[b + AC_RATE_PREV]) / dt
         lam = math.exp(-dt / axp[axis, P_ACT_FORGET_S])
         u = state[b + AC_U_PREV]

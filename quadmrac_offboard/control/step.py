@@ -403,9 +403,9 @@ def control_step_into(
     phi = gyro_aided_angle(axp, state, AX_ROLL, meas[M_PHI], phi_d, dt)
     theta = gyro_aided_angle(axp, state, AX_PITCH, meas[M_THETA], theta_d, dt)
     psi = gyro_aided_angle(axp, state, AX_YAW, psi, psi_d, dt)
-    actuator_observe(axp, state, AX_ROLL, phi_d, dt)
-    actuator_observe(axp, state, AX_PITCH, theta_d, dt)
-    actuator_observe(axp, state, AX_YAW, psi_d, dt)
+    actuator_observe(axp, state, AX_ROLL, phi_d, dt, adapt)
+    actuator_observe(axp, state, AX_PITCH, theta_d, dt, adapt)
+    actuator_observe(axp, state, AX_YAW, psi_d, dt, adapt)
     # Regressors Φi of (18)-(20): the coupling terms.
     u_out[U_TX] = axis_step(
         axp, state, AX_ROLL, phi, phi_d, cmd[C_R_ROLL], theta_d * psi_d, dt, adapt, diag
