@@ -105,16 +105,20 @@ def test_report_command_writes_tables_and_plots(tmp_path: Path) -> None:
     assert set(doc["breaks"]) == {"loss", "noise"}
     for f in ("faults.md", "faults_loss.png", "faults_noise.png", "faults_profiles.png"):
         assert (out / f).stat().st_size > 1000, f
-    # the airframe rows (issue 21): every case by the extended law, the paper's and none
+    # the airframe rows (issue 21): every case by the extended law, the paper's, none and
+    # the full controller (gyro-aided angle, actuator model)
     air = doc["airframes"]
     assert {(r["case"], r["law"]) for r in air} == {
         (c, law)
         for c in ("airframe_f450", "rotor1_70", "mass_inertia_up", "mass_inertia_down")
-        for law in ("extended", "paper", "none")
+        for law in ("extended", "paper", "none", "extended_full")
     }
     by = {(r["case"], r["law"]): r["true_angle_rms_max_median"] for r in air}
     # one seed, but the rotor fault is not close: the extended law absorbs it, the others not
     assert by[("rotor1_70", "extended")] < 0.03 < by[("rotor1_70", "paper")]
+    e = {(r["case"], r["law"]): r["true_e_rms_max_median"] for r in air}
+    # the F450's (angle, rate) error: the full controller within 0.02, the extended law not
+    assert e[("airframe_f450", "extended_full")] < 0.02 < e[("airframe_f450", "extended")]
     assert "Airframes and faults it was not designed for" in (out / "faults.md").read_text()
     assert (out / "faults_airframes.png").stat().st_size > 1000
     assert main(["faults", "report", "--out", str(out), "--laws", "bogus"]) == 2
