@@ -34,6 +34,7 @@ from quadmrac_offboard.control.layout import (
     N_EXT,
     N_EXT_STATE,
     N_MEAS,
+    P_ANGLE_K,
     P_STRUCT,
     P_X_HI,
     P_X_LO,
@@ -58,7 +59,7 @@ def test_paper_structure_is_the_default_and_leaves_the_extension_unused(
     assert ExperimentConfig().mrac.structure == ("paper", "paper", "paper")
     assert paper_cfg.mrac.structure == ("paper", "paper", "paper")
     v = controller_for(paper_cfg, "actuator")
-    assert not v.axp[:, P_STRUCT:].any()  # the extended block of every axis stays 0
+    assert not v.axp[:, P_STRUCT:P_ANGLE_K].any()  # the extended block of every axis stays 0
     c = MracController(v)
     rng = np.random.default_rng(5)
     for _ in range(500):

@@ -11,7 +11,8 @@ with acc the measured angular acceleration over a sample (the difference of the 
 rate), u the command sent. β = 0 is a pure lag, β > 1 a lead, τ = 0 no dynamics. For each τ
 of a grid (1, ..., 10 steps of P_ACT_TAU_STEP) and β of BETAS a least-squares fit of (g, c)
 runs on sums with exponential forgetting; every 25 samples the (τ, β) with the smallest
-residual and g > 0 is chosen if it fits clearly better (by 20 %) than no dynamics.
+residual and its gain g inside the prior on Λ (the extended law's lambda_range about the
+nominal) is chosen if it fits clearly better (by 20 %) than no dynamics.
 
 The compensation then sends the u whose modelled torque over the next sample equals the
 law's torque: through a first-order filter of P_ACT_TF_S for a lag (which bounds the
