@@ -37,6 +37,7 @@ from quadmrac_offboard.faults.airframe_cases import (
     LAWS,
     median_row,
     run_case,
+    with_full_controller,
 )
 
 FLIGHT_SEEDS = tuple(range(101, 109))
@@ -75,7 +76,7 @@ def flights(seeds: tuple[int, ...], variant: str) -> list[dict[str, Any]]:
         for law in LAWS:
             cfg = base
             if variant == "full" and law == "extended":  # the paper's law cannot (build.py)
-                cfg = base.replace(mrac__actuator__identify=[True] * 3)
+                cfg = with_full_controller(base)
             runs = [run_case(case, law, s, cfg) for s in seeds]
             row = median_row(runs)
             row["noise"] = noise
@@ -106,11 +107,7 @@ def paper_scenario() -> list[dict[str, Any]]:
             ang = np.array([[m.axes[a].e_true_angle_rms for a in AXES] for m in ms])
             med[law] = np.median(ang, axis=0)
             if law == "extended":  # and with the gyro-aided angle and the actuator model
-                full = [
-                    c.replace(mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3)
-                    for c in cfgs
-                ]
-                ms = simulate_batch(full)
+                ms = simulate_batch([with_full_controller(c) for c in cfgs])
                 ang = np.array([[m.axes[a].e_true_angle_rms for a in AXES] for m in ms])
                 med["full"] = np.median(ang, axis=0)
         ratio = med["extended"] / med["paper"]
@@ -157,8 +154,8 @@ def soak(full: bool = False) -> dict[str, Any]:
     base = load_config().replace(
         mrac__sigma=0.01, mrac__structure=["extended"] * 3, run__duration_s=SOAK_S
     )
-    if full:  # with the gyro-aided angle and the actuator model
-        base = base.replace(mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3)
+    if full:
+        base = with_full_controller(base)
     cfgs = [base.replace(run__seed=s) for s in SOAK_SEEDS]
     ms = simulate_batch(cfgs)
     v = controller_for(base, BATCH_OUTPUT)

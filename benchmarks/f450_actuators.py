@@ -1,4 +1,4 @@
-"""Why the F450's (angle, rate) error stays above issue 21's 0.02: its actuators, measured.
+"""The F450's actuators, measured, and the actuator model of the one step on the F450.
 
 Run: python benchmarks/f450_actuators.py [--seeds N] (about 1 min). Prints
 
@@ -24,15 +24,14 @@ from quadmrac_offboard.faults.airframe_cases import (
     FLIGHT_STREAM,
     case_config,
     run_case,
+    with_full_controller,
 )
 from sim_bridge.inner_loops import SP_ACTUATOR
 from sim_bridge.jsbsim_plant import LBF, JsbsimPlant
 from sim_bridge.server import warm_up
 
 H = 0.004  # the demo's control period
-TAUS = np.round(np.arange(0.0, 0.1001, 0.01), 3)
-MEASURED = (1, 3, 5)  # the rates in the measurement vector: roll, pitch, yaw
-BASE = load_config(bundled_config_path(BASE_CONFIG)).replace(mrac__angle_filter_k=[1.0] * 3)
+BASE = with_full_controller(load_config(bundled_config_path(BASE_CONFIG)))
 
 
 def _hovering_f450() -> JsbsimPlant:
@@ -77,7 +76,7 @@ def main() -> int:
     step_responses()
     seeds = range(101, 101 + args.seeds)
     for identify in (False, True):
-        base = BASE.replace(mrac__actuator__identify=[identify] * 3)
+        base = BASE.replace(mrac__actuator__identify=[identify] * 3)  # gyro-aided either way
         runs = [run_case("airframe_f450", "extended", s, base) for s in seeds]
         med = np.median([[r["true_e_rms"][ax] for ax in AXES] for r in runs], axis=0)
         label = "actuators identified" if identify else "law's torque sent"

@@ -20,6 +20,7 @@ from quadmrac_offboard.faults.airframe_cases import (
     LAWS,
     median_row,
     run_case,
+    with_full_controller,
 )
 
 pytestmark = pytest.mark.slow
@@ -84,7 +85,7 @@ def test_noise_soak_keeps_every_estimate_in_its_box() -> None:
 # The extended law with the gyro-aided angle and the actuators identified in flight: one
 # config for every case, nothing of any airframe in it (docs/extended_mrac.md).
 GYRO = load_config(bundled_config_path(BASE_CONFIG)).replace(mrac__angle_filter_k=[1.0] * 3)
-FULL = GYRO.replace(mrac__actuator__identify=[True] * 3)
+FULL = with_full_controller(GYRO)
 
 
 @pytest.mark.parametrize("case", list(CASES))

@@ -241,7 +241,7 @@ def actuator_models(state: np.ndarray, axp: np.ndarray) -> list[dict[str, float 
     fit's weight (the forgetting sum of samples); for diagnostics and reports."""
     out: list[dict[str, float | bool]] = []
     for axis in range(3):
-        b = S_ACT + N_ACT_STATE * axis
+        b = _base(axis)
         on = bool(axp[axis, P_ACT_ON]) and bool(state[b + AC_ACTIVE])
         j = int(state[b + AC_J])
         out.append(

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -131,6 +130,12 @@ LAWS: dict[str, tuple[str, str]] = {
 LAW_LABELS = {"extended": "extended (e-mod)", "paper": "paper's e-mod", "none": "non-adaptive"}
 
 
+def with_full_controller(cfg: ExperimentConfig) -> ExperimentConfig:
+    """``cfg`` with the gyro-aided angle and the actuator model on every axis (the full
+    controller of docs/extended_mrac.md; the actuator model needs the extended structure)."""
+    return cfg.replace(mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3)
+
+
 def case_config(base: ExperimentConfig, law: str, seed: int) -> ExperimentConfig:
     """The base config flown by ``law`` (a key of LAWS) with ``seed``."""
     name, structure = LAWS[law]
@@ -154,13 +159,8 @@ def run_case(
     base: ExperimentConfig | None = None,
     duration_s: float = DURATION_S,
     trace: bool = False,
-    shape_output: Callable[[np.ndarray, np.ndarray], None] | None = None,
 ) -> dict[str, Any]:
     """One flight of ``case`` by ``law`` with ``seed``: its metrics as plain data.
-
-    ``shape_output(u, meas)``, if given, may rewrite each setpoint u = [F, τx, τy, τz] in
-    place between the controller and the plant, seeing the measurement the controller saw
-    (benchmarks/f450_actuators.py tries compensators and an identification with it).
 
     ``true_angle_rms``: per axis, rms over t >= the case's window of (true angle - reference
     model angle), rad; ``true_e_rms``: the same of ‖x - xm‖ (angle and rate); their worst
@@ -209,10 +209,7 @@ def run_case(
         if est_tr is not None and u_tr is not None:
             est_tr[k] = est
             u_tr[k] = u
-        u = u.copy()
-        if shape_output is not None:
-            shape_output(u, meas)
-        if not plant.step(SP_ACTUATOR, u, n_phys) or not np.all(np.isfinite(x)):
+        if not plant.step(SP_ACTUATOR, u.copy(), n_phys) or not np.all(np.isfinite(x)):
             crashed = True
             break
     w = err[round(c.window_s / h) :]

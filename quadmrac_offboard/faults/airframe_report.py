@@ -6,14 +6,22 @@ seeds: the true angle error and the true (angle, rate) error ‖x − xm‖."""
 
 from __future__ import annotations
 
+import functools
 import statistics
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.common.config import bundled_config_path, load_config
-from quadmrac_offboard.faults.airframe_cases import BASE_CONFIG, CASES, LAW_LABELS, LAWS, run_case
+from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.faults.airframe_cases import (
+    BASE_CONFIG,
+    CASES,
+    LAW_LABELS,
+    LAWS,
+    run_case,
+    with_full_controller,
+)
 
 SEEDS = 8  # issue 21: medians over at least 8 seeds
 FIRST_SEED = 101  # the seeds docs/extended_mrac.md reports (not used in tuning)
@@ -25,13 +33,15 @@ REPORT_LAWS = (*LAWS, FULL)
 REPORT_LABELS = {**LAW_LABELS, FULL: "extended + gyro-aided angle + actuator model"}
 
 
+@functools.cache
+def _base() -> ExperimentConfig:
+    return load_config(bundled_config_path(BASE_CONFIG))
+
+
 def _one(args: tuple[str, str, int]) -> dict[str, Any]:
     case, law, seed = args
     if law == FULL:
-        base = load_config(bundled_config_path(BASE_CONFIG)).replace(
-            mrac__angle_filter_k=[1.0] * 3, mrac__actuator__identify=[True] * 3
-        )
-        r = run_case(case, "extended", seed, base)
+        r = run_case(case, "extended", seed, with_full_controller(_base()))
         r["law"] = FULL
     else:
         r = run_case(case, law, seed)
