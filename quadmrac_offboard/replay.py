@@ -59,7 +59,7 @@ import numpy as np
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.links import LinkSpec
-from quadmrac_offboard.control.build import axis_bounds, controller_for
+from quadmrac_offboard.control.build import axis_bounds, built_output, controller_for
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, M_PSI, M_Z, N_MEAS, S_THETA, U_TX
 from quadmrac_offboard.control.reference import N_R
@@ -672,7 +672,8 @@ def run_replay(
     # The CSV's compiled formatter runs without the GIL: it is written beside the plots.
     with ThreadPoolExecutor(1) as pool:
         written = pool.submit(write_trace_csv, out / "replay.csv", res.rows)
-        figs = replay_plots(res.rows, out, fmt, dpi, cfg.offboard.output, starts)
+        # the output the replay's controller was built for (px4.toml's "auto": rates)
+        figs = replay_plots(res.rows, out, fmt, dpi, built_output(cfg.offboard.output), starts)
         written.result()
     v = s["vehicle"]
     who = f"system {v['sysid']}" if v.get("sysid") is not None else "the vehicle"

@@ -217,6 +217,15 @@ def test_real_ulog_fixture_replays(
     assert err.count("\n") == 1 and "--strict" in err and "Traceback" not in err
 
 
+def test_real_ulog_replays_with_the_px4_config_and_its_auto_output(tmp_path: Path) -> None:
+    """px4.toml's offboard.output is "auto" (the rates output on PX4 >= 1.14): replay builds
+    its controller for rates and labels its plots so (a KeyError 'auto' in the plots
+    before)."""
+    out = tmp_path / "r"
+    assert main(["replay", str(FIXTURE), "--config", "px4.toml", "--out", str(out), "-q"]) == 0
+    assert (out / "replay_commands.png").stat().st_size > 1000
+
+
 @pytest.mark.parametrize("fmt", ["ulog", "dataflash"])
 def test_written_logs_replay_on_their_own_numbers(
     tmp_path: Path, cfg: ExperimentConfig, fmt: str

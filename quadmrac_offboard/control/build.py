@@ -346,17 +346,22 @@ def build_controller(
     )
 
 
+def built_output(output: str) -> str:
+    """The output a controller is built for: ``auto`` is the rates output (what a PX4 >=
+    1.14 gets); ValueError for one no controller is built for."""
+    out = "rates" if output == "auto" else output
+    if out not in BUILT_OUTPUTS:
+        raise ValueError(f"output {out!r}: expected one of {list(BUILT_OUTPUTS)}")
+    return out
+
+
 def controller_for(cfg: ExperimentConfig, output: str | None = None) -> ControllerVectors:
     """The controller a config describes, for ``output`` (default ``cfg.offboard.output``):
     the rates output designs each axis against the autopilot's closed rate loop, the
     torque and attitude outputs against the paper's model (``auto`` is the rates output,
     what a PX4 >= 1.14 gets). The flight, replay and the batch simulator all build their
     controller here."""
-    out = cfg.offboard.output if output is None else output
-    if out == "auto":
-        out = "rates"
-    if out not in BUILT_OUTPUTS:
-        raise ValueError(f"output {out!r}: expected one of {list(BUILT_OUTPUTS)}")
+    out = built_output(cfg.offboard.output if output is None else output)
     rates = out in RATE_OUTPUTS
     o = cfg.offboard
     return build_controller(
