@@ -56,6 +56,9 @@ def main() -> None:
         np.zeros((lk.LANES, N_DR)),
         np.zeros(WORK_SHAPE),
         np.zeros(SCRATCH_SHAPE),
+        np.zeros(lk.LANES, np.uint64),
+        np.zeros(lk.LANES, np.uint64),
+        np.zeros(2, np.int64),
     )
     print(f"LANES = {lk.LANES}; float64 arithmetic instructions per function")
     print(f"{'function':<18} {'packed ymm':>10} {'scalar':>7} {'sin/cos calls':>13}")

@@ -98,12 +98,13 @@ def _normal_tail(s: np.ndarray, negative: bool) -> float:
 
 
 @hot
-def normal(s: np.ndarray) -> float:
-    """Standard normal (ziggurat)."""
+def normal_from(s: np.ndarray, bits: np.uint64) -> float:
+    """Standard normal (ziggurat) whose first 64-bit output is ``bits`` (``s`` is past
+    it): :func:`normal`'s body, apart so that the lane kernel can run the first test
+    across lanes and finish its rejected draws here (experiments/lane_draws.py)."""
     zx = _ZIG_X
     zr = _ZIG_RATIO
     while True:
-        bits = next_u64(s)
         i = int(bits & uint64(_ZIG_N - 1))
         # The top 53 bits give u in [-1, 1); the low 7 the layer: disjoint bits, so the
         # two are independent (Doornik's point against reusing one uniform for both).
@@ -117,3 +118,10 @@ def normal(s: np.ndarray) -> float:
         f1 = math.exp(-0.5 * (zx[i + 1] * zx[i + 1] - x * x))
         if f1 + uniform(s) * (f0 - f1) < 1.0:
             return x
+        bits = next_u64(s)
+
+
+@hot
+def normal(s: np.ndarray) -> float:
+    """Standard normal (ziggurat)."""
+    return normal_from(s, next_u64(s))

@@ -13,9 +13,11 @@ kernel's within 1e-12 of their scale (experiments/lane_check.py; tests/test_lane
 checks it over seeds, laws and noise). The lane functions use numpy's error model (see
 ``lane_hot``).
 
+The random draws run across the lanes too (:mod:`.lane_draws`: each run's own stream,
+equal to the bit to :func:`sim_bridge.stepping.draws_at`'s) when the group's noise models
+share their structure; otherwise per run, in scalar code.
+
 Kept per run, in scalar code between the vector loops:
-- the random draws (the ziggurat's rejections branch per draw; each run draws its own
-  stream exactly as the scalar kernel does, :func:`sim_bridge.stepping.draws_at`);
 - the command r(t) (computed once for the group when all runs share it);
 - the rare cases: a yaw step of more than π (wrap_pi's modulo), an RK4 stage that turns
   an angle by more than 0.02 rad (a tumbling run: that lane's step is redone by the
@@ -149,7 +151,9 @@ from quadmrac_offboard.experiments.kernel import (
     TM_TRUTH,
     WORK_SHAPE,
 )
-from sim_bridge.disturbances import DR_NOISE, DR_ZETA, N_DR
+from quadmrac_offboard.experiments.lane_draws import LANES as LANES
+from quadmrac_offboard.experiments.lane_draws import draws_lanes, uniform_noise
+from sim_bridge.disturbances import DR_NOISE, DR_ZETA, N_DR, N_NM
 from sim_bridge.dynamics import (
     MODEL_DECENTRALIZED,
     N_PL,
@@ -198,10 +202,6 @@ def lane_hot(fn: F) -> F:
     return cast(F, _lane_jit(fn))
 
 
-# Runs per lane group: two AVX2 registers of float64 per quantity, so each loop has two
-# independent dependency chains (the step is a long chain). 4 was not measured against 8.
-LANES = 8
-
 # Rows of g (each LANES wide).
 G_PL = 0  # plant vector (sim_bridge.dynamics PL_*)
 G_AXP = G_PL + N_PL  # controller, axis a's P_* at G_AXP + N_AXP a + P
@@ -218,7 +218,9 @@ G_DIAG = G_U + 4  # diagnostics (D_*)
 G_MT = G_DIAG + N_DIAG  # metrics (MT_*)
 G_DPSI = G_MT + N_MT  # raw yaw step of this sample
 G_REDO = G_DPSI + 1  # > 0: an RK4 stage turned an angle by more than the series covers
-N_G = G_REDO + 1
+G_NM = G_REDO + 1  # noise model (NM_*), for the draws across lanes
+G_FIN = G_NM + N_NM  # 0 while the lane's state is finite
+N_G = G_FIN + 1
 G_SIZE = N_G * LANES
 
 # Largest stage increment of an angle the plant's cosine series covers (dynamics._cos_shifted).
@@ -683,13 +685,17 @@ def run_lane_group(
     drs: np.ndarray,
     work: np.ndarray,
     scratch: np.ndarray,
+    ctr: np.ndarray,
+    live: np.ndarray,
+    left: np.ndarray,
 ) -> None:
     """LANES runs of :func:`~quadmrac_offboard.experiments.kernel.run_kernel` (no trace):
     per-run inputs with a leading lane axis of LANES, ``laws`` the update law of each axis
     (the same on every lane), ``same_cp`` whether every lane has the command of lane 0.
     ``metrics`` (LANES, N_MT) and the generators ``rngs`` are written. Buffers: ``g``
-    (G_SIZE,), ``drs`` (LANES, N_DR), ``work`` WORK_SHAPE and ``scratch`` SCRATCH_SHAPE
-    (zeroed or not: everything is set here)."""
+    (G_SIZE,), ``drs`` (LANES, N_DR), ``work`` WORK_SHAPE, ``scratch`` SCRATCH_SHAPE and
+    ``ctr``, ``live`` (LANES,) uint64, ``left`` (2,) int64 (zeroed or not: everything is set
+    here)."""
     W = LANES
     n_steps = int(tm[TM_N_STEPS])
     ctrl_every = int(tm[TM_CTRL_EVERY])
@@ -730,14 +736,30 @@ def run_lane_group(
     alive = 0
     for j in range(W):
         alive |= 1 << j
+    vector_draws = uniform_noise(nm)
+    left[0] = 0
+    left[1] = 0
+    for j in range(W):
+        ctr[j] = rngs[j, 0]
+        live[j] = 1
+        for q in range(N_NM):
+            g[(G_NM + q) * W + j] = nm[j, q]
+    # countdowns to the next control step and sample: k % n == 0 without a division
+    ctrl_left = 1
+    metric_left = 1
     for k in range(n_steps):
         t = k * dt
-        for j in range(W):
-            if alive & (1 << j):
-                draws_at(k, rngs[j], nm[j], drs[j])
-            for q in range(N_DR):
-                g[(G_DR + q) * W + j] = drs[j, q]
-        if k % ctrl_every == 0:
+        if vector_draws:
+            draws_lanes(k, g, G_NM, G_DR, ctr, live, rngs, left)
+        else:
+            for j in range(W):
+                if alive & (1 << j):
+                    draws_at(k, rngs[j], nm[j], drs[j])
+                for q in range(N_DR):
+                    g[(G_DR + q) * W + j] = drs[j, q]
+        ctrl_left -= 1
+        if ctrl_left == 0:
+            ctrl_left = ctrl_every
             for j in range(W):
                 if j == 0 or not same_cp:
                     command_at(cp[j], t, r4)
@@ -749,7 +771,9 @@ def run_lane_group(
                     g[(G_MEAS + q) * W + j] = g[(G_X + q) * W + j] + noise
             _control_lanes(g, laws, ctrl_dt)
             _track_lanes(g)
-        if k % metric_every == 0:
+        metric_left -= 1
+        if metric_left == 0:
+            metric_left = metric_every
             _sample_lanes(g, k >= sup_start, truth_on)
         _plant_lanes(g, dt)
         # the lanes the vector step does not cover, and the end of runs
@@ -765,18 +789,26 @@ def run_lane_group(
                 for q in range(N_X):
                     g[(G_X + q) * W + j] = xb[q]
         for j in range(W):
-            acc = 0.0
-            for q in range(N_X):
+            g[G_FIN * W + j] = 0.0
+        for q in range(N_X):
+            for j in range(W):
                 v = g[(G_X + q) * W + j]
-                acc += v - v  # 0 when finite, NaN otherwise
-            if acc != 0.0 and alive & (1 << j):
+                g[G_FIN * W + j] += v - v  # 0 when finite, NaN otherwise
+        for j in range(W):
+            if g[G_FIN * W + j] != 0.0 and alive & (1 << j):
                 alive &= ~(1 << j)
+                live[j] = 0
                 for q in range(N_MT):
                     metrics[j, q] = g[(G_MT + q) * W + j]
                 metrics[j, MT_DIVERGED] = 1.0
                 metrics[j, MT_T_END] = (k + 1) * dt
         if alive == 0:
-            return
+            break
+    if vector_draws:
+        for j in range(W):
+            rngs[j, 0] = ctr[j]
+    if alive == 0:
+        return
     for j in range(W):
         if alive & (1 << j):
             for q in range(N_MT):
@@ -828,4 +860,7 @@ def run_lanes(
             np.zeros((LANES, N_DR)),
             np.zeros(WORK_SHAPE),
             np.zeros(SCRATCH_SHAPE),
+            np.zeros(LANES, np.uint64),
+            np.zeros(LANES, np.uint64),
+            np.zeros(2, np.int64),
         )
