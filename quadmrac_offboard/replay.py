@@ -59,6 +59,7 @@ import numpy as np
 from quadmrac_offboard.common.config import ExperimentConfig
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.links import LinkSpec
+from quadmrac_offboard.common.sinks import open_sink
 from quadmrac_offboard.control.build import axis_bounds, built_output, controller_for
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import AXES, M_PSI, M_Z, N_MEAS, S_THETA, U_TX
@@ -698,27 +699,6 @@ def run_replay(
 
 
 # ---------------------------------------------------------------- --stream
-def _sink(spec: LinkSpec) -> tuple[Callable[[bytes], Any], Callable[[], None]]:
-    """(send, close) writing raw frames to a link: a UDP address, a TCP server, a serial
-    port (blocking writes: --stream paces itself with sleeps)."""
-    if spec.kind == "udpout":
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        addr = (spec.host, spec.port)
-        return (lambda d: s.sendto(d, addr)), s.close
-    if spec.kind == "tcp":
-        c = socket.create_connection((spec.host, spec.port), timeout=10)
-        return c.sendall, c.close
-    if spec.kind == "serial":
-        import serial
-
-        port = serial.Serial(spec.device, spec.baud)
-        return port.write, port.close
-    raise QuadmracError(
-        f"--connect {spec.text}: --stream sends, so use udpout:HOST:PORT, tcp:HOST:PORT or a "
-        f"serial port, not {spec.kind}"
-    )
-
-
 def stream(
     path: str,
     target: LinkSpec | tuple[str, int],
@@ -751,17 +731,7 @@ def stream(
     # The autopilot component only: an onboard computer often shares the vehicle's system
     # id (PX4's companion convention), and its setpoints are not the vehicle's to send.
     mine = [r for r in recs if (r.sysid, r.compid) == vehicle]
-    send: Callable[[bytes], Any]
-    close: Callable[[], None]
-    if sock is not None:
-        addr = (spec.host, spec.port)
-        send, close = (lambda d: sock.sendto(d, addr)), (lambda: None)  # the caller's socket
-    else:
-        try:
-            send, close = _sink(spec)
-        except OSError as exc:
-            raise QuadmracError(f"--connect {spec.text}: {exc.strerror or exc}") from None
-    sent = 0
+    sink = open_sink(spec, sock)
     start = time.perf_counter()
     t_first = mine[0].t_us if mine else 0
     t_log = t_first
@@ -776,16 +746,15 @@ def stream(
                 time.sleep(delay)
             else:
                 late = max(late, -delay)
-            send(buf[r.start : r.end])
-            sent += 1
+            sink.send(buf[r.start : r.end])
     finally:
-        close()
+        sink.close()
     wall = time.perf_counter() - start
     doc = {
         "file": path,
         "vehicle": vs,
         "to": str(spec),
-        "frames_sent": sent,
+        **sink.stats(),
         "log_span_s": (t_log - t_first) / 1e6,
         "wall_s": wall,
         "speed": speed,
@@ -793,8 +762,10 @@ def stream(
         "reader": report.as_dict(),
     }
     if not quiet:
+        lost = doc.get("frames_dropped_offline", 0)
+        down = f"; {lost} dropped while the link was down" if lost else ""
         print(
-            f"streamed {sent} frames of system {vs} to {spec}: "
-            f"{doc['log_span_s']:.1f} s of log in {wall:.1f} s (x{speed:g})"
+            f"streamed {sink.sent} frames of system {vs} to {spec}: "
+            f"{doc['log_span_s']:.1f} s of log in {wall:.1f} s (x{speed:g}){down}"
         )
     return doc

@@ -19,6 +19,8 @@ from pymavlink.dialects.v20.common import MAVLink_attitude_message
 from quadmrac_offboard.cli import main
 from quadmrac_offboard.common.codec import MavCodec, frame_crc
 from quadmrac_offboard.common.config import bundled_config_path, load_config
+from quadmrac_offboard.common.errors import QuadmracError
+from quadmrac_offboard.common.links import parse_link
 from quadmrac_offboard.control.trace import core_finite
 from quadmrac_offboard.logs.tlog_reader import messages, read_tlog
 from quadmrac_offboard.logs.tlog_scan import SC_SYSID, SC_T_US
@@ -253,6 +255,80 @@ def test_stream_resends_the_vehicle_with_its_timing(flight: Path) -> None:
         hashlib.sha256(b"".join(mine)).digest()
         == hashlib.sha256(b"".join(d for _, d in got)).digest()
     )
+
+
+def _frames_in(data: bytes) -> list[bytes]:
+    """The whole MAVLink 2 frames of a byte stream, in order (a cut frame at the end of a
+    connection is left out)."""
+    out, i = [], 0
+    while i + 12 <= len(data):
+        assert data[i] == 0xFD, f"not a frame start at byte {i}"
+        n = 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if i + n > len(data):
+            break
+        out.append(data[i : i + n])
+        i += n
+    return out
+
+
+def test_stream_over_tcp_rides_out_its_peer_restarting(
+    flight: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A TCP peer (a ground station) that goes away mid-stream and comes back on the same
+    port: the stream reconnects, drops and counts what fell due while it was down, and
+    ends normally; what arrives is the vehicle's frames, in order."""
+    buf, recs, _ = read_tlog(flight / "vehicle.tlog")
+    mine = [buf[r.start : r.end] for r in recs if r.sysid == 1 and r.compid == 1]
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+    got: list[bytes] = [b"", b""]
+
+    def peer() -> None:
+        nonlocal srv
+        c, _ = srv.accept()
+        while len(got[0]) < 20_000:  # the first ~600 frames, then the peer quits
+            got[0] += c.recv(65536)
+        c.close()
+        srv.close()
+        time.sleep(0.4)  # down: connections refused
+        srv = socket.create_server(("127.0.0.1", port))
+        c, _ = srv.accept()
+        c.settimeout(3.0)
+        try:
+            while d := c.recv(65536):
+                got[1] += d
+        except OSError:
+            pass
+        c.close()
+        srv.close()
+
+    th = threading.Thread(target=peer, daemon=True)
+    th.start()
+    spec = parse_link(f"tcp:127.0.0.1:{port}", "--connect")
+    with caplog.at_level("WARNING", logger="quadmrac.replay"):
+        doc = stream(str(flight / "vehicle.tlog"), spec, 5.0, None, True)
+    th.join(timeout=10)
+    assert doc["reconnects"] == 1
+    assert doc["frames_dropped_offline"] > 0  # 0.4 s down at x5: about 2 s of log
+    assert doc["frames_sent"] + doc["frames_dropped_offline"] == len(mine)
+    arrived = _frames_in(got[0]) + _frames_in(got[1])
+    it = iter(mine)
+    assert all(f in it for f in arrived)  # an in-order subsequence of the vehicle's frames
+    # all that was written arrived, but for what the first peer left unread when it quit
+    assert len(_frames_in(got[1])) > 0
+    assert doc["frames_sent"] - len(arrived) < 200
+    assert any("link lost" in r.message for r in caplog.records)
+    assert any("reconnected" in r.message for r in caplog.records)
+
+
+def test_stream_to_nobody_is_one_line(flight: Path) -> None:
+    free = socket.socket()
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()  # nothing listens there
+    spec = parse_link(f"tcp:127.0.0.1:{port}", "--connect")
+    with pytest.raises(QuadmracError, match=rf"--connect tcp:127.0.0.1:{port}: .*refused"):
+        stream(str(flight / "vehicle.tlog"), spec, 5.0, None, True)
 
 
 def test_mavlogdump_reads_our_tlogs(flight: Path) -> None:
