@@ -38,7 +38,11 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from quadmrac_offboard.common.transports import OnData
+    from quadmrac_offboard.common.udp import Addr
 
 VEHICLE_ADDR = ("127.0.0.1", 14580)
 
@@ -46,10 +50,15 @@ VEHICLE_ADDR = ("127.0.0.1", 14580)
 class CaptureTransport:
     """Stands in for the UDP transport: what the controller sends is kept, in order."""
 
+    local: Addr = ("127.0.0.1", 0)  # (the Transport protocol's; never bound)
+
     def __init__(self) -> None:
         self.sent: list[bytes] = []
 
-    def send(self, data: bytes, peer: Any = None) -> None:
+    async def open(self, on_data: OnData) -> None:
+        pass  # nothing to open: the benchmark hands the datagrams to the app itself
+
+    def send(self, data: bytes, peer: Addr | None = None) -> None:
         self.sent.append(data)
 
     def close(self) -> None:
@@ -85,7 +94,7 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
             keep_trace=False,  # as `quadmrac fly --trace` runs
         )
         cap = CaptureTransport()
-        app.transport = cap  # type: ignore[assignment]
+        app.transport = cap
         s = app.session
         s.start(time.monotonic())
         clock = time.thread_time_ns
@@ -112,8 +121,9 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
             ap.advance(period)
         if app._timer is not None:
             app._timer.cancel()
-        app.trace_writer.close()  # type: ignore[union-attr]
-        app.tlog.close()  # type: ignore[union-attr]
+        assert app.trace_writer is not None and app.tlog is not None  # both asked for
+        app.trace_writer.close()
+        app.tlog.close()
         if s.error:
             raise SystemExit(f"the flight failed: {s.error}")
     return per_period

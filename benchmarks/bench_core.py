@@ -16,16 +16,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 
 import numpy as np
 
-from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.config import ExperimentConfig, load_config
 from quadmrac_offboard.control.build import build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.experiments.simulate import simulate, simulate_batch
 
 
-def naive_loop(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
+def naive_loop(cfg: ExperimentConfig, seconds: float) -> float:
     """The model written plainly: per-step NumPy arrays, Python control flow, RK4."""
     v = build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
     p = cfg.plant
@@ -74,7 +75,7 @@ def naive_loop(cfg, seconds: float) -> float:  # type: ignore[no-untyped-def]
     return time.perf_counter() - t0
 
 
-def med(fn, n: int) -> float:  # type: ignore[no-untyped-def]
+def med(fn: Callable[[], object], n: int) -> float:
     ts = []
     for _ in range(n):
         t0 = time.perf_counter()
@@ -123,13 +124,13 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         ts = []
         for _ in range(3):
-            t0 = time.perf_counter()
+            start = time.perf_counter()
             subprocess.run(
                 [sys.executable, "-m", "quadmrac_offboard.cli", "reproduce", "--out", d, "--quiet"],
                 check=True,
                 capture_output=True,
             )
-            ts.append(time.perf_counter() - t0)
+            ts.append(time.perf_counter() - start)
     print(f"quadmrac reproduce (with figs)  : {statistics.median(ts):9.2f} s (process, warm cache)")
 
 

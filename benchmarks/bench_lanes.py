@@ -37,7 +37,7 @@ def main() -> None:
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"python {platform.python_version()}, numba {numba.__version__}, "
-        f"{numba.config.NUMBA_NUM_THREADS} threads, LANES = {LANES}"
+        f"{numba.config.NUMBA_NUM_THREADS} threads, LANES = {LANES}"  # type: ignore[attr-defined]
     )
     cfgs = [cfg.replace(run__seed=s) for s in range(a.runs)]
     simulate_batch(cfgs[:8])  # warm-up (JIT cache load)

@@ -52,18 +52,18 @@ def main() -> None:
     )
     base = load_config()
     parts: dict[str, float] = {}
-    mark = [time.perf_counter(), ""]
+    mark_t, mark_name = [time.perf_counter()], [""]
 
     def tick(name: str) -> None:
         now = time.perf_counter()
-        if mark[1]:
+        if mark_name[0]:
             key = (
                 "other readings"
-                if "/" in mark[1]
-                else ("Jr/κ sweep" if mark[1] == paper.SWEEP else "paper's cells and extras")
+                if "/" in mark_name[0]
+                else ("Jr/κ sweep" if mark_name[0] == paper.SWEEP else "paper's cells and extras")
             )
-            parts[key] = parts.get(key, 0.0) + now - float(mark[0])
-        mark[0], mark[1] = now, name
+            parts[key] = parts.get(key, 0.0) + now - mark_t[0]
+        mark_t[0], mark_name[0] = now, name
 
     t0 = time.perf_counter()
     rep = paper.run_all(base, progress=tick)

@@ -137,7 +137,8 @@ def main() -> None:
         res: dict[str, list[tuple[float, float, float]]] = {"kernel": []}
         res.update({k: [] for k in specs})
         overhead: list[float] = []
-        with local_cluster() as lc, Client(lc) as client:
+        # distributed's Client.__init__ has no annotations
+        with local_cluster() as lc, Client(lc) as client:  # type: ignore[no-untyped-call]
             client.run(warm_up)
             # warm-up of this process's side too (pyarrow's first file, the first tasks)
             run_plan(make_plan(load_spec(spec_file(tmp, 40))), tmp / "warm", client=client)
@@ -189,7 +190,7 @@ def main() -> None:
         try:
             for n in (1, 2):
                 lc = local_cluster(n)
-                clusters[n] = (lc, Client(lc))
+                clusters[n] = (lc, Client(lc))  # type: ignore[no-untyped-call]
                 clusters[n][1].run(warm_up)
                 warm = make_plan(load_spec(spec_file(tmp, 40)))
                 run_plan(warm, tmp / f"warm{n}", client=clusters[n][1])

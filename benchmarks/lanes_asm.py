@@ -13,6 +13,7 @@ import os
 import re
 import sys
 import tempfile
+from typing import Any
 
 os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="lanes_asm_")
 
@@ -46,7 +47,7 @@ def main() -> None:
     cfg = load_config().replace(run__dt_s=0.001, run__control_period_s=0.001, run__duration_s=0.1)
     ris = [prepare(cfg.replace(run__seed=s)) for s in range(lk.LANES)]
     a = lane_arguments(ris, [tuple(ris[0].ctrl.axp[:, 7])], True)
-    lk.run_lane_group(
+    args: tuple[Any, ...] = (
         *a[:9],
         a[9][0],
         bool(a[10][0]),
@@ -60,6 +61,7 @@ def main() -> None:
         np.zeros(lk.LANES, np.uint64),
         np.zeros(2, np.int64),
     )
+    lk.run_lane_group(*args)
     print(f"LANES = {lk.LANES}; float64 arithmetic instructions per function")
     print(f"{'function':<18} {'packed ymm':>10} {'scalar':>7} {'sin/cos calls':>13}")
     for name in (

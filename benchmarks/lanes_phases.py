@@ -17,7 +17,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numba import njit
@@ -27,6 +28,9 @@ from quadmrac_offboard.experiments import lane_kernel as lk
 from quadmrac_offboard.experiments.kernel import SCRATCH_SHAPE, WORK_SHAPE
 from quadmrac_offboard.experiments.simulate import lane_arguments, prepare
 from sim_bridge.disturbances import N_DR
+
+if TYPE_CHECKING:
+    from numba.core.dispatcher import Dispatcher
 
 W = lk.LANES
 
@@ -40,7 +44,9 @@ def _group_args(seconds: float) -> tuple[Any, ...]:
     args: list[Any] = [*a[:9], a[9][0], bool(a[10][0]), a[11], a[12].copy()]
     args += [np.zeros(lk.G_SIZE), np.zeros((W, N_DR)), np.zeros(WORK_SHAPE)]
     args.append(np.zeros(SCRATCH_SHAPE))
-    n_params = lk.run_lane_group.py_func.__code__.co_argcount
+    # lane_hot types the kernel as the function it compiles: the Dispatcher has py_func
+    kernel = cast("Dispatcher[Any]", lk.run_lane_group)
+    n_params = kernel.py_func.__code__.co_argcount
     if n_params > len(args):  # since the draws across lanes: counters, live mask, schedule
         args += [np.zeros(W, np.uint64), np.zeros(W, np.uint64), np.zeros(2, np.int64)]
     return tuple(args)
@@ -95,7 +101,7 @@ def phases(seconds: float) -> dict[str, float]:
         for k in range(n):
             draws_lanes(k, g, lk.G_NM, lk.G_DR, ctr, live, rngs, left)
 
-    runs = {
+    runs: dict[str, Callable[[np.ndarray, int], None]] = {
         "plant": lambda g, n: plant(g, n),
         "control": lambda g, n: control(g, laws, n),
         "scoring": lambda g, n: sample(g, n),

@@ -166,8 +166,8 @@ def write_ulog(
         keys.append(t.write_us if t.write_us is not None else t_all[msg_id])
         lengths.append(rec.shape[1])
     owner = np.concatenate([np.full(b.shape[0], k) for k, b in enumerate(blocks)])
-    key = np.concatenate(keys) if keys else np.zeros(0, np.int64)
-    order = np.argsort(key, kind="stable")
+    write_key = np.concatenate(keys) if keys else np.zeros(0, np.int64)
+    order = np.argsort(write_key, kind="stable")
     rec_len = np.asarray(lengths, dtype=np.int64)[owner[order]]
     offs = np.concatenate(([0], np.cumsum(rec_len)))
     data = np.zeros(int(offs[-1]), dtype=np.uint8)
@@ -181,7 +181,7 @@ def write_ulog(
 
     # the few other messages, inserted between records
     extras: list[tuple[int, bytes]] = []
-    sorted_keys = key[order]
+    sorted_keys = write_key[order]
     for ts, level, text in logging:
         m = _ulog_msg("L", struct.pack("<BQ", level, ts) + text.encode())
         extras.append((int(np.searchsorted(sorted_keys, ts, "left")), m))

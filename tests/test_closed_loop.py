@@ -11,7 +11,7 @@ from quadmrac_offboard.control.layout import AXES
 from quadmrac_offboard.control.trace import TR_TRUE
 from quadmrac_offboard.experiments.paper import RUNS, run_config
 from quadmrac_offboard.experiments.paper import exciting as paper_exciting
-from quadmrac_offboard.experiments.simulate import simulate, simulate_batch
+from quadmrac_offboard.experiments.simulate import RunResult, simulate, simulate_batch
 
 
 def exciting(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -34,7 +34,7 @@ def test_unperturbed_emod_converges_to_ideal_theta(paper_cfg: ExperimentConfig) 
         assert r.metrics.axes[axis].e_sup < 0.02
 
 
-def _window_rms(r, axis: str, n: int = 4) -> list[float]:  # type: ignore[no-untyped-def]
+def _window_rms(r: RunResult, axis: str, n: int = 4) -> list[float]:
     err = r.col(f"theta_hat_{axis}") - r.metrics.axes[axis].theta_ideal
     k = len(err) // n
     return [float(np.sqrt(np.mean(err[i * k : (i + 1) * k] ** 2))) for i in range(n)]

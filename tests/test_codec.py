@@ -82,12 +82,12 @@ def test_light_telemetry_gives_the_same_fields_and_counts() -> None:
                 a.version,
                 a.signed,
             )
-    raw = bytearray(tx.pack(mav.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)))
-    raw[12] ^= 0xFF  # payload byte: the CRC no longer matches
+    bad = bytearray(tx.pack(mav.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6)))
+    bad[12] ^= 0xFF  # payload byte: the CRC no longer matches
     hb = tx.pack(mav.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3))
     for c in (heavy, light):
         c.rejects.clear()
-        frames = c.feed(bytes(raw) + hb)
+        frames = c.feed(bytes(bad) + hb)
         assert [f.msg.get_type() for f in frames] == ["HEARTBEAT"]
     assert light.rejects == heavy.rejects == {"bad CRC": 1}
     assert light.rx_frames == heavy.rx_frames

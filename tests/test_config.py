@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from quadmrac_offboard.common.config import load_config
+from quadmrac_offboard.common.config import ExperimentConfig, load_config
 from quadmrac_offboard.common.errors import ConfigError
 
 
@@ -57,7 +57,7 @@ def test_missing_file(tmp_path: Path) -> None:
         load_config(tmp_path / "nope.toml")
 
 
-def test_paper_config_loads_and_is_what_docs_say(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_paper_config_loads_and_is_what_docs_say(paper_cfg: ExperimentConfig) -> None:
     assert paper_cfg.mrac.gamma == (9500.0, 9430.0, 9500.0)
     assert paper_cfg.perturbation.zeta_max == 0.25
     assert paper_cfg.run.duration_s == 50.0

@@ -8,14 +8,19 @@ import pytest
 from quadmrac_offboard.common.config import MracConfig, PlantConfig, ReferenceConfig
 from quadmrac_offboard.common.errors import DesignError
 from quadmrac_offboard.control.build import nominal_lambda, nominal_theta
-from quadmrac_offboard.control.design import design_axis, matching_gains, ultimate_bounds
+from quadmrac_offboard.control.design import (
+    AxisDesign,
+    design_axis,
+    matching_gains,
+    ultimate_bounds,
+)
 
 PLANT = PlantConfig()
 REF = ReferenceConfig()
 Q = MracConfig().q_diag
 
 
-def designs():
+def designs() -> list[AxisDesign]:
     lam = nominal_lambda(PLANT)
     return [design_axis(float(lam[i]), REF.xi, REF.omega_n_sq, (Q[0], Q[1])) for i in range(3)]
 

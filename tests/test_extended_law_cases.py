@@ -7,6 +7,8 @@ pitch and yaw, median over seeds 101-108 (none of them used to choose the gains)
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -27,7 +29,7 @@ pytestmark = pytest.mark.slow
 SEEDS = tuple(range(101, 109))
 
 
-def _rows(case: str) -> dict[str, dict[str, object]]:
+def _rows(case: str) -> dict[str, dict[str, Any]]:
     return {law: median_row([run_case(case, law, s) for s in SEEDS]) for law in LAWS}
 
 
@@ -39,11 +41,11 @@ def test_extended_law_meets_the_target_and_beats_the_paper_law(case: str) -> Non
     assert isinstance(med, float)
     assert med <= CASES[case].target_rad, rows
     assert ext["inside_bounds"] and not ext["crashed"]
-    assert med < paper["true_angle_rms_max_median"]  # type: ignore[operator]
-    assert med < none["true_angle_rms_max_median"]  # type: ignore[operator]
+    assert med < paper["true_angle_rms_max_median"]
+    assert med < none["true_angle_rms_max_median"]
     if case == "rotor1_70":
         # what the issue reported: nothing of the paper's structure absorbs the offset
-        assert paper["true_angle_rms_max_median"] > 0.3  # type: ignore[operator]
+        assert paper["true_angle_rms_max_median"] > 0.3
 
 
 @pytest.mark.parametrize("sigma", [0.01, 0.1])
@@ -99,4 +101,4 @@ def test_the_full_controller_meets_every_target_on_the_state_error(case: str) ->
     assert isinstance(med, float)
     assert med <= CASES[case].target_rad, ext
     assert ext["inside_bounds"] and not ext["crashed"]
-    assert med < paper["true_e_rms_max_median"]  # type: ignore[operator]
+    assert med < paper["true_e_rms_max_median"]

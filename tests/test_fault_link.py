@@ -11,6 +11,7 @@ import hashlib
 import math
 import socket
 from pathlib import Path
+from typing import Literal
 
 import pytest
 
@@ -106,7 +107,9 @@ def test_corruption_flips_the_configured_number_of_bits() -> None:
 
 
 @pytest.mark.parametrize("dist", ["normal", "uniform", "exponential"])
-def test_delay_and_jitter_distribution(dist: str) -> None:
+def test_delay_and_jitter_distribution(
+    dist: Literal["normal", "uniform", "exponential"],
+) -> None:
     spec = LinkFaults(delay_s=0.02, jitter_s=0.003, jitter_dist=dist, keep_order=False)
     pipe = FaultPipe(spec, 6, "down")
     delays = []

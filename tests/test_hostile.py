@@ -53,7 +53,8 @@ def _forge_during(port: int, stop: threading.Event, sent: list[int], got: list[b
 def test_frames_in_the_vehicles_name_from_elsewhere_change_nothing(tmp_path: Path) -> None:
     sim = SimProcess(tmp_path, "--config", "fault_suite")
     fly = _fly(tmp_path, sim.client_port, 8.0)
-    stop, sent, got = threading.Event(), [0], []
+    stop, sent = threading.Event(), [0]
+    got: list[bytes] = []
     th = threading.Thread(target=_forge_during, args=(sim.client_port, stop, sent, got))
     try:
         sim.wait_flying()

@@ -3,6 +3,8 @@ exists, and a kernel compiled without it (the fallback) computes the same bits."
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, cast
+
 import numpy as np
 from numba import njit
 
@@ -11,6 +13,9 @@ from quadmrac_offboard.common.config import bundled_config_path, load_config
 from quadmrac_offboard.control.build import controller_for
 from quadmrac_offboard.control.layout import N_CMD, N_DIAG, N_MEAS, N_STATE, N_U
 from quadmrac_offboard.control.step import control_step_into, reset_state
+
+if TYPE_CHECKING:
+    from numba.core.dispatcher import Dispatcher
 
 
 def test_options_follow_what_numba_offers() -> None:
@@ -24,7 +29,9 @@ def test_options_follow_what_numba_offers() -> None:
 def test_fallback_compilation_gives_the_same_step() -> None:
     """control_step_into compiled with reference counting (what a numba without ``_nrt``
     gets) against the hot kernel, over 500 noisy steps."""
-    fallback = njit(**jit.compile_options(False))(control_step_into.py_func)
+    # hot() types the kernel as the function it compiles: the Dispatcher has py_func
+    kernel = cast("Dispatcher[Any]", control_step_into)
+    fallback = njit(**jit.compile_options(False))(kernel.py_func)
     c = controller_for(load_config(bundled_config_path("demo.toml")))
     rng = np.random.default_rng(5)
     states = [np.zeros(N_STATE), np.zeros(N_STATE)]

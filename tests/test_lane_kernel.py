@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import Any
 
 import numpy as np
 import pytest
@@ -55,7 +56,12 @@ def test_sincos_special_values() -> None:
             assert abs(cv - math.cos(v)) <= np.spacing(abs(math.cos(v)))
 
 
-@njit(cache=False, _nrt=False)
+# numba's stubs do not list its private _nrt option: the options as a dict (and the
+# signature None, its default, to pick the decorator-factory overload)
+NO_CACHE: dict[str, Any] = {"cache": False, "_nrt": False}
+
+
+@njit(None, **NO_CACHE)
 def _lane_loop(a: np.ndarray, n: int) -> None:
     for _ in range(n):
         for j in range(8):
@@ -90,7 +96,7 @@ def _base(seconds: float = 3.0) -> ExperimentConfig:
     )
 
 
-LAWS = {
+LAWS: dict[str, dict[str, Any]] = {
     "mrac": {"mrac__law": "mrac", "mrac__sigma": 0.0},
     "sigma": {"mrac__law": "sigma", "mrac__sigma": 0.01},
     "emod": {"mrac__law": "emod"},
@@ -100,7 +106,7 @@ LAWS = {
     "projection": {"mrac__law": "projection", "mrac__theta_max": 0.03},
     "none": {"mrac__law": "none"},
 }
-NOISE = {
+NOISE: dict[str, dict[str, Any]] = {
     "sensor": {},
     "quiet": {"sensor__angle_std_rad": 0.0},
     "process": {"perturbation__angle_std": 0.5, "perturbation__rate_std": 2.0},

@@ -12,6 +12,7 @@ import sys
 import threading
 import tty
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -100,7 +101,7 @@ def _pump(
                 b.sendto(data, b_to)
 
 
-def _fly(tmp: Path, connect: str) -> dict[str, object]:
+def _fly(tmp: Path, connect: str) -> dict[str, Any]:
     summary = tmp / "s.json"
     p = subprocess.run(
         [sys.executable, "-m", "quadmrac_offboard.cli", "fly", "--connect", connect]

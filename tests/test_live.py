@@ -82,7 +82,7 @@ def test_gcs_tunes_and_watches_the_controller(tmp_path: Path) -> None:
         assert all(abs(r - n / c) < 1e-5 for r, n, c in zip(ratio, en, c1, strict=True))
 
         gcs.mav.param_request_list_send(1, 191)
-        names = set()
+        names: set[str] = set()
         t = time.time()
         while time.time() - t < 3 and len(names) < 5:
             m = gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.3)

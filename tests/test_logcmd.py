@@ -14,8 +14,8 @@ import pytest
 from quadmrac_offboard.cli import main
 from quadmrac_offboard.control.trace import TRACE_COLUMNS
 from quadmrac_offboard.logs import read_log
-from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import session_inputs
+from quadmrac_offboard.results import read_trace_csv as read_trace
 from tests.log_writers import write_dataflash
 from tests.test_logs import Flight
 from tests.test_replay_logs import ardupilot_tlog

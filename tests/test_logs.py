@@ -334,7 +334,7 @@ def test_dataflash_centidegrees_and_baro_fallback(tmp_path: Path, flight: Flight
     """ATT as logged before ArduPilot 4.1 (centidegrees); altitude from BARO when CTUN
     has none (Plane's CTUN), first instance only."""
     t = flight.t[:100]
-    msgs = {
+    msgs: dict[str, dict[str, Any]] = {
         "MSG": {"TimeUS": [t[0]], "Message": ["ArduPlane V4.0.9 (abc)"]},
         "ATT": {"TimeUS": t, "Roll": np.full(100, -12.34), "Yaw": np.full(100, 270.0)},
         "BARO": {

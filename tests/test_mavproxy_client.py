@@ -108,7 +108,7 @@ def test_mavproxy_sees_it_online_and_arms_it(sim_proc: SimProcess, tmp_path: Pat
         beats.append(hb)
     vehicle = [hb for hb in beats if hb.get_srcSystem() == 1]
     assert len(vehicle) >= 2 and all(hb.autopilot == 12 for hb in vehicle), beats[:4]
-    buf, recs, rep = read_tlog(mp.log)
-    assert not rep.skipped, rep.as_dict()
-    res = replay_records(load_config(bundled_config_path("demo.toml")), buf, recs, rep)
+    buf, recs, tlog_rep = read_tlog(mp.log)
+    assert not tlog_rep.skipped, tlog_rep.as_dict()
+    res = replay_records(load_config(bundled_config_path("demo.toml")), buf, recs, tlog_rep)
     assert res.summary["vehicle"]["sysid"] == 1 and res.summary["samples"] > 100

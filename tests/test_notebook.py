@@ -16,7 +16,8 @@ def test_quickstart_notebook_executes() -> None:
     import nbformat
     from nbclient import NotebookClient
 
-    nb = nbformat.read(REPO / "docs" / "examples" / "quickstart.ipynb", as_version=4)
+    path = REPO / "docs" / "examples" / "quickstart.ipynb"
+    nb = nbformat.read(path, as_version=4)  # type: ignore[no-untyped-call]  # nbformat: no annotations
     NotebookClient(nb, timeout=600, kernel_name="python3").execute()
     out = "".join(
         o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])

@@ -39,7 +39,8 @@ def test_the_process_uses_it_and_a_users_choice_wins(
     if numba_cache.configured is None:
         pytest.skip("NUMBA_CACHE_DIR was set by the user for this run")
     assert numba_cache.configured.name == numba_cache.source_key()
-    assert str(numba_cache.configured) == numba.config.CACHE_DIR
+    # numba.config sets its options at run time: its stubs do not have them
+    assert str(numba_cache.configured) == numba.config.CACHE_DIR  # type: ignore[attr-defined]
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     numba_cache.configure()
     assert os.environ["NUMBA_CACHE_DIR"] == str(tmp_path)

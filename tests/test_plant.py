@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
@@ -20,7 +22,7 @@ from sim_bridge.dynamics import (
 )
 
 
-def plant(**kw):  # type: ignore[no-untyped-def]
+def plant(**kw: Any) -> np.ndarray:
     from quadmrac_offboard.common.config import ExperimentConfig
 
     return plant_of(ExperimentConfig(plant=PlantConfig(**kw)))
@@ -112,7 +114,10 @@ def test_normal_distribution_of_the_ziggurat() -> None:
         assert abs((np.abs(x) > k).mean() - p) < 4 * np.sqrt(p * (1 - p) / n) + 1 / n, k
 
 
-def _held_force_cases():  # type: ignore[no-untyped-def]
+HeldForceCase = tuple[list[float], float, list[float], list[float]]
+
+
+def _held_force_cases() -> st.SearchStrategy[HeldForceCase]:
     return st.tuples(
         st.lists(st.floats(-0.8, 0.8), min_size=8, max_size=8),
         st.floats(8.0, 30.0),
@@ -122,7 +127,7 @@ def _held_force_cases():  # type: ignore[no-untyped-def]
 
 
 @given(case=_held_force_cases(), model=st.sampled_from(["full", "decentralized"]))
-def test_fast_rk4_equals_the_general_rk4(case, model: str) -> None:  # type: ignore[no-untyped-def]
+def test_fast_rk4_equals_the_general_rk4(case: HeldForceCase, model: str) -> None:
     """Without motor lag rk4_step takes the held-force path; it must integrate the same
     equations as the general path through ``derivatives`` (to rounding)."""
     from sim_bridge.dynamics import PL_ETA2, rk4_general

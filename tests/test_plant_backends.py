@@ -130,7 +130,8 @@ def test_translation_follows_the_thrust_vector(plant: PlantBackend) -> None:
     plant.step(SP_ATTITUDE, np.array([0.1, -0.1, 0.0, f]), secs(plant, 1.5))
     h = plant.horizontal()
     assert h[0] > 0.3 and h[1] > 0.3 and h[2] > 0.3 and h[3] > 0.3, h
-    cfg = plant.cfg  # type: ignore[attr-defined]
+    assert isinstance(plant, PaperPlant | JsbsimPlant)  # the fixture's backends
+    cfg = plant.cfg
     t = make_table(cfg, plant.dt, lambda n, v: None)
     fmax = cfg.vehicle.thrust_max_n
     plant.set_position_control(params_vector(t.value, fmax, plant.hover_thrust_n() / fmax))

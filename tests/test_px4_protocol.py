@@ -188,6 +188,7 @@ def test_inject_failure_gyro_stuck_and_motor_off(ap: Autopilot, gcs: Client) -> 
     meas0 = ap.measurement()
     assert acks(command(ap, gcs, 400, 1), 400) == [0]
     assert acks(command(ap, gcs, 420, 101, 1, 2), 420) == [0]  # motor 2 off
+    assert isinstance(ap.plant, PaperPlant)  # the fixture's
     assert ap.plant.pl[24 + 1] == 0.0  # PL_ETA2: the rotor makes no thrust
     assert acks(command(ap, gcs, 420, 101, 0, 2), 420) == [0]
     assert ap.plant.pl[24 + 1] == 1.0

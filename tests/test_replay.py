@@ -24,8 +24,8 @@ from quadmrac_offboard.common.links import parse_link
 from quadmrac_offboard.control.trace import core_finite
 from quadmrac_offboard.logs.tlog_reader import messages, read_tlog
 from quadmrac_offboard.logs.tlog_scan import SC_SYSID, SC_T_US
-from quadmrac_offboard.offboard.plots import read_trace
 from quadmrac_offboard.replay import COLUMNS, replay_records, stream
+from quadmrac_offboard.results import read_trace_csv as read_trace
 
 T0 = 1_765_000_000_000_000  # a 2025 timestamp (µs)
 

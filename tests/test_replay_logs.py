@@ -175,7 +175,7 @@ def test_measurements_are_the_flights_measurement(cfg: ExperimentConfig) -> None
     rng = np.random.default_rng(3)
     a = rng.normal(0, 0.5, (6, 500))
     z, vz = rng.normal(0, 1, (2, 500))
-    many = signals.measurements(*a, z, vz)
+    many = signals.measurements(a[0], a[1], a[2], a[3], a[4], a[5], z, vz)
 
     class Att:
         def __init__(self, k: int) -> None:

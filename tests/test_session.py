@@ -64,6 +64,12 @@ class Loop:
     def until_done(self, limit_s: float = 30.0) -> None:
         self.run(limit_s)
 
+    def until_phase(self, phase: Phase) -> None:
+        # a method, not a loop in the test: mypy would keep lp.s.phase narrowed to the
+        # phase waited for past the calls that change it
+        while self.s.phase != phase:
+            self.turn()
+
     def sent_types(self) -> list[str]:
         return [m.get_type() for m in self.sent]
 
@@ -206,8 +212,7 @@ def test_second_vehicle_is_reported_and_ignored(cfg: ExperimentConfig) -> None:
 
 def test_link_loss_holds_then_resynchronises(cfg: ExperimentConfig) -> None:
     lp = Loop(cfg, duration=4.0)
-    while lp.s.phase != Phase.FLY:
-        lp.turn()
+    lp.until_phase(Phase.FLY)
     lp.run(1.0)
     before = len(lp.sent)
     theta_before = lp.s.ctrl.theta_hat.copy()
@@ -266,8 +271,7 @@ def _cut(lp: Loop, seconds: float) -> None:
 def test_failsafe_recovery_after_an_outage(cfg: ExperimentConfig, recovery: str) -> None:
     cfg = cfg.replace(offboard__failsafe_recovery=recovery)
     lp = Loop(cfg, duration=6.0)
-    while lp.s.phase != Phase.FLY:
-        lp.turn()
+    lp.until_phase(Phase.FLY)
     lp.run(1.0)
     theta = lp.s.ctrl.theta_hat.copy()
     _cut(lp, 1.6)  # > COM_OF_LOSS_T = 1 s: the vehicle fails safe to Position

@@ -10,7 +10,6 @@ import math
 import socket
 import time
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -188,11 +187,11 @@ def test_a_stopped_clock_is_an_error() -> None:
     calls = [0]
     real = server.ap.advance
 
-    def advance(n: int) -> Any:
+    def advance(n_steps: int) -> bool:
         calls[0] += 1
         if calls[0] > 50:
             raise ValueError("a value the wire cannot hold")
-        return real(n)
+        return real(n_steps)
 
     server.ap.advance = advance  # type: ignore[method-assign]
     with pytest.raises(RuntimeError, match="clock stopped"):

@@ -174,7 +174,13 @@ def test_fly_through_the_fault_proxy_with_stream_sides(tmp_path: Path) -> None:
     profile = tmp_path / "loss.toml"
     profile.write_text('description = "5 % loss"\nseed = 3\n\n[link]\nloss = 0.05\n')
     sim_args = ("sim", "--bind", f"tcpin:127.0.0.1:{vport}", "--gcs", "none", "--config", "demo")
-    proxy_args = ("faults", "--profile", str(profile), "--listen", f"tcp:127.0.0.1:{vport}")
+    proxy_args: tuple[str, ...] = (
+        "faults",
+        "--profile",
+        str(profile),
+        "--listen",
+        f"tcp:127.0.0.1:{vport}",
+    )
     proxy_args += ("--controller", f"tcpin:127.0.0.1:{cport}")
     with _service(tmp_path, "sim", *sim_args), _service(tmp_path, "proxy", *proxy_args) as rep:
         banner = _banner(tmp_path, "proxy")

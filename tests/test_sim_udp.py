@@ -142,8 +142,8 @@ def hostile_datagrams(n: int, seed: int) -> Iterator[bytes]:
             t[HEADER_V2 + mlen : HEADER_V2 + mlen + 2] = struct.pack("<H", crc)
             yield bytes(t)
         elif kind == 2:
-            t = rnd.choice(templates)
-            yield t[: rnd.randint(1, len(t) - 1)]
+            whole = rnd.choice(templates)
+            yield whole[: rnd.randint(1, len(whole) - 1)]
         else:
             t = bytearray(rnd.choice(templates))
             t[rnd.randrange(len(t))] ^= 1 << rnd.randrange(8)

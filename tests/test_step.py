@@ -6,17 +6,18 @@ import math
 
 import numpy as np
 
-from quadmrac_offboard.control.build import build_controller
+from quadmrac_offboard.common.config import ExperimentConfig
+from quadmrac_offboard.control.build import ControllerVectors, build_controller
 from quadmrac_offboard.control.controller import MracController
 from quadmrac_offboard.control.layout import D_MEAS_BAD, N_DIAG, N_STATE, N_U, S_THETA
 from quadmrac_offboard.control.step import control_step, control_step_into, reset_state
 
 
-def vectors(cfg):  # type: ignore[no-untyped-def]
+def vectors(cfg: ExperimentConfig) -> ControllerVectors:
     return build_controller(cfg.plant, cfg.reference, cfg.mrac, cfg.altitude)
 
 
-def test_functional_and_in_place_agree(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_functional_and_in_place_agree(paper_cfg: ExperimentConfig) -> None:
     v = vectors(paper_cfg)
     rng = np.random.default_rng(3)
     state = np.zeros(N_STATE)
@@ -37,7 +38,7 @@ def test_functional_and_in_place_agree(paper_cfg) -> None:  # type: ignore[no-un
         state = state_new
 
 
-def test_nan_measurement_and_bad_dt_change_nothing(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_nan_measurement_and_bad_dt_change_nothing(paper_cfg: ExperimentConfig) -> None:
     c = MracController(vectors(paper_cfg))
     cmd = np.array([0.1, 0.0, 0.0, 1.0])
     good = np.array([0.01, 0.1, 0.02, -0.1, 0.0, 0.05, 0.5, 0.0])
@@ -58,28 +59,28 @@ def test_nan_measurement_and_bad_dt_change_nothing(paper_cfg) -> None:  # type: 
     assert c.diag[D_MEAS_BAD] == 0.0
 
 
-def test_freeze_holds_adaptation_and_reference(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_freeze_holds_adaptation_and_reference(paper_cfg: ExperimentConfig) -> None:
     c = MracController(vectors(paper_cfg))
     meas = np.array([0.1, 0.5, -0.1, 0.4, 0.0, 0.3, 0.5, 0.0])
-    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004)
+    c.step(meas, np.array([0.2, 0.2, 0.0, 1.0]), 0.004)
     held = c.state.copy()
-    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004, freeze=True)
+    c.step(meas, np.array([0.2, 0.2, 0.0, 1.0]), 0.004, freeze=True)
     np.testing.assert_array_equal(c.state[: S_THETA + 3], held[: S_THETA + 3])
-    c.step(meas, [0.2, 0.2, 0.0, 1.0], 0.004)
+    c.step(meas, np.array([0.2, 0.2, 0.0, 1.0]), 0.004)
     assert not np.array_equal(c.state[: S_THETA + 3], held[: S_THETA + 3])
 
 
-def test_yaw_wrap_is_not_an_error_step(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_yaw_wrap_is_not_an_error_step(paper_cfg: ExperimentConfig) -> None:
     c = MracController(vectors(paper_cfg))
     meas = np.array([0, 0, 0, 0, math.pi - 0.001, 0, 1, 0.0])
-    c.step(meas, [0, 0, math.pi - 0.001, 1.0], 0.004)
+    c.step(meas, np.array([0, 0, math.pi - 0.001, 1.0]), 0.004)
     meas2 = meas.copy()
     meas2[4] = -math.pi + 0.001  # crossed ±π: 0.002 rad of motion, not -2π
-    c.step(meas2, [0, 0, math.pi - 0.001, 1.0], 0.004)
+    c.step(meas2, np.array([0, 0, math.pi - 0.001, 1.0]), 0.004)
     assert c.e_norm()[2] < 0.01
 
 
-def test_set_law_checks(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_set_law_checks(paper_cfg: ExperimentConfig) -> None:
     import pytest
 
     c = MracController(vectors(paper_cfg))
@@ -90,7 +91,7 @@ def test_set_law_checks(paper_cfg) -> None:  # type: ignore[no-untyped-def]
         c.set_law("emod", sigma=-1.0)
 
 
-def _emod_under_large_error(paper_cfg, leakage: str, h: float) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _emod_under_large_error(paper_cfg: ExperimentConfig, leakage: str, h: float) -> np.ndarray:
     """Θ̂ of roll over 2 s with the roll rate held 2 rad/s off the reference model (a failed
     rotor's transient does this) and the regressor θ̇ψ̇ = 1: eᵀPB ≈ 0.63 · 2, so e-mod's
     leakage k = Γσ|eᵀPB| ≈ 1200 /s and kh ≈ 4.8 at 250 Hz (explicit Euler needs kh < 2)."""
@@ -105,7 +106,9 @@ def _emod_under_large_error(paper_cfg, leakage: str, h: float) -> np.ndarray:  #
     return np.array(out)
 
 
-def test_implicit_leakage_is_stable_where_explicit_euler_is_not(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_implicit_leakage_is_stable_where_explicit_euler_is_not(
+    paper_cfg: ExperimentConfig,
+) -> None:
     explicit = _emod_under_large_error(paper_cfg, "explicit", 0.004)
     implicit = _emod_under_large_error(paper_cfg, "implicit", 0.004)
     # Explicit Euler at 250 Hz: kh > 2, Θ̂ flips sign each step with growing size.
@@ -131,7 +134,7 @@ def _rk4_stages(am: np.ndarray, bm: np.ndarray, x: np.ndarray, r: float, h: floa
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def test_reference_model_transition_is_rk4_and_follows_dt(paper_cfg) -> None:  # type: ignore[no-untyped-def]
+def test_reference_model_transition_is_rk4_and_follows_dt(paper_cfg: ExperimentConfig) -> None:
     """The reference model steps by a cached transition (T, s); it must be RK4's step, and
     a new dt (online samples jitter) must replace the cache, not reuse it."""
     from quadmrac_offboard.control.layout import D_XM0, D_XM1, N_DA, S_RM_DT, S_XM

@@ -168,7 +168,8 @@ def test_a_worker_killed_mid_sweep_loses_nothing_and_duplicates_nothing(tmp_path
             if "quadmrac-sweep" in str(t.key) and t.start == "processing" and t.finish != "memory"
         ]
 
-    with local_cluster(2) as lc, Client(lc) as client:
+    # distributed's Client.__init__ has no annotations
+    with local_cluster(2) as lc, Client(lc) as client:  # type: ignore[no-untyped-call]
         o = run_plan(plan, tmp_path / "out", client=client, on_chunk=kill_one)
         after = set(client.run(os.getpid).values())
         retried = client.run_on_scheduler(lost)

@@ -69,10 +69,10 @@ def test_stuck_holds_the_value_at_onset_then_releases() -> None:
         x = np.zeros(8)
         x[0] = np.sin(t)
         out.append(vf.measurement(k, t, x)[0])
-    o, t = np.array(out), np.arange(500) * DT
-    w = (t >= 1.0) & (t < 1.5)
-    assert np.all(o[w] == pytest.approx(np.sin(t[w][0])))
-    assert np.allclose(o[~w], np.sin(t[~w]))
+    o, ts = np.array(out), np.arange(500) * DT
+    w = (ts >= 1.0) & (ts < 1.5)
+    assert np.all(o[w] == pytest.approx(np.sin(ts[w][0])))
+    assert np.allclose(o[~w], np.sin(ts[~w]))
 
 
 def test_delay_reports_the_measurement_of_delay_s_ago() -> None:

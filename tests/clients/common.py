@@ -112,7 +112,7 @@ def _classify(progress: Progress, exc: BaseException, timeout_s: float) -> tuple
     try:
         from mavsdk import MavsdkError
     except ImportError:  # pragma: no cover - the pymavlink programs do not need it
-        MavsdkError = ()  # type: ignore[assignment,misc]
+        MavsdkError = ()
     if isinstance(exc, MavsdkError):
         return EXIT_FAILED, progress.stopped(mavsdk_error(exc))
     return EXIT_CRASH, progress.stopped(f"crashed: {type(exc).__name__}: {exc}")

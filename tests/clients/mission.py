@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import logging
+from collections.abc import Sequence
 
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem, MissionPlan
@@ -103,7 +104,7 @@ async def print_mission_progress(mission: MissionAsync) -> None:
 
 
 async def observe_is_in_air(
-    telemetry: TelemetryAsync, running_tasks: list[asyncio.Future[None]]
+    telemetry: TelemetryAsync, running_tasks: Sequence[asyncio.Future[None]]
 ) -> None:
     """Monitors whether the drone is flying or not and
     returns after landing"""
