@@ -134,12 +134,15 @@ def test_lanes_equal_scalar_kernel_every_law(noise: str) -> None:
 
 
 def test_lanes_equal_scalar_kernel_mixed_batch() -> None:
-    """Runs of different commands, plants and rates in one group, the decentralized model,
-    a slower control rate, truth off; and a run with motor lag (not lane-eligible: the
-    scalar kernel) among them."""
+    """Runs of different commands, plants, noise and rates in one group, the decentralized
+    model, a slower control rate, truth off; and a run with motor lag (not lane-eligible:
+    the scalar kernel) among them."""
     b = _base()
     cfgs = [
         b.replace(run__seed=1),
+        # no sensor noise in the first group of noisy runs: its draws run per run
+        # (lane_draws.uniform_noise); the second group's across lanes
+        b.replace(run__seed=10, sensor__angle_std_rad=0.0),
         b.replace(run__seed=2, command__roll__amplitude=0.1, command__yaw__kind="sine"),
         b.replace(run__seed=3, plant__model="decentralized"),
         b.replace(run__seed=4, plant__gyroscopic=False, plant__mass_kg=2.2),
