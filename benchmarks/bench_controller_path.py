@@ -1,7 +1,7 @@
 """The controller's Python work per control period, as `quadmrac demo` flies it.
 
     python benchmarks/bench_controller_path.py [--seconds 20] [--runs 3] [--no-profile]
-        [--baseline DIR]
+        [--baseline DIR] [--side controller|vehicle]
 
 A real FlyApp (configs/demo.toml, actuator output, --tlog and --trace to a temporary
 directory, as the demo's `quadmrac fly` runs) is driven against the simulated vehicle's
@@ -16,7 +16,8 @@ Measured: the CPU time of the calls into the controller per period of the in-fli
 (``time.thread_time_ns``, so the other developers' processes on the machine do not count;
 the vehicle's own work is outside the timed calls), median and p99 in µs; then a cProfile
 of the same calls (tottime, top 15), in a second flight so the profiler's cost does not
-enter the timings.
+enter the timings. ``--side vehicle``: the same of the vehicle's calls instead (its frames
+packed and batched, the controller's handled, one period's advance; no sockets, no tlog).
 
 ``--baseline DIR``: the same measurement of another checkout (``git archive main | tar -x
 -C DIR``), run in a subprocess, alternating with this tree's run after run, so both see the
@@ -65,8 +66,10 @@ class CaptureTransport:
         pass
 
 
-def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
-    """One demo flight; the controller's CPU ns per in-flight period."""
+def _flight(seconds: float, profiler: cProfile.Profile | None, side: str) -> list[int]:
+    """One demo flight; CPU ns per in-flight period of ``side``: the controller's calls,
+    or the vehicle's (packing its frames into datagrams, handling the controller's, one
+    period's advance)."""
     from quadmrac_offboard.common.codec import MavCodec
     from quadmrac_offboard.common.config import bundled_config_path, load_config
     from quadmrac_offboard.offboard.app import FlyApp
@@ -82,6 +85,7 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
     vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
     period = round(cfg.run.control_period_s / ap.dt)
     per_period: list[int] = []
+    ctrl = side == "controller"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp)
         app = FlyApp(
@@ -99,26 +103,40 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
         s.start(time.monotonic())
         clock = time.thread_time_ns
         while not s.finished and ap.now < seconds + 60.0:
+            flying = s.phase == Phase.FLY
+            # the profile: the calls, not the clock
+            prof = profiler if profiler is not None and flying else None
+            t0 = clock()
+            if prof is not None and not ctrl:
+                prof.enable()
             msgs, ap.outbox = ap.outbox, []
             datagrams = [d for d, _ in batch_frames([vc.pack(m) for m in msgs])]
-            flying = s.phase == Phase.FLY
+            if prof is not None and not ctrl:
+                prof.disable()
+            vehicle = clock() - t0
             spent = 0
             for d in datagrams:
-                if profiler is not None and flying:  # the profile: the calls, not the clock
-                    profiler.enable()
+                if prof is not None and ctrl:
+                    prof.enable()
                     app._from_vehicle(d, VEHICLE_ADDR)
-                    profiler.disable()
+                    prof.disable()
                     continue
                 t0 = clock()
                 app._from_vehicle(d, VEHICLE_ADDR)
                 spent += clock() - t0
-            if flying and s.phase == Phase.FLY and datagrams:
-                per_period.append(spent)
+            t0 = clock()
+            if prof is not None and not ctrl:
+                prof.enable()
             for raw in cap.sent:
                 for f in vc.feed(raw):
                     ap.handle(f)
             cap.sent.clear()
             ap.advance(period)
+            if prof is not None and not ctrl:
+                prof.disable()
+            vehicle += clock() - t0
+            if flying and s.phase == Phase.FLY and datagrams:
+                per_period.append(spent if ctrl else vehicle)
         if app._timer is not None:
             app._timer.cancel()
         assert app.trace_writer is not None and app.tlog is not None  # both asked for
@@ -129,9 +147,11 @@ def _flight(seconds: float, profiler: cProfile.Profile | None) -> list[int]:
     return per_period
 
 
-def flight(seconds: float, profiler: cProfile.Profile | None = None) -> list[int]:
+def flight(
+    seconds: float, profiler: cProfile.Profile | None = None, side: str = "controller"
+) -> list[int]:
     async def main() -> list[int]:  # FlyApp arms its timer on the running loop
-        return _flight(seconds, profiler)
+        return _flight(seconds, profiler, side)
 
     return asyncio.run(main())
 
@@ -140,24 +160,25 @@ def p99(xs: list[float]) -> float:
     return statistics.quantiles(xs, n=100)[98]
 
 
-def measure(seconds: float) -> dict[str, float]:
-    ns = flight(seconds)
+def measure(seconds: float, side: str = "controller") -> dict[str, float]:
+    ns = flight(seconds, side=side)
     us = [x / 1000.0 for x in ns]
     return {"median_us": statistics.median(us), "p99_us": p99(us), "periods": len(us)}
 
 
-def profile_top(seconds: float, top: int = 15) -> str:
+def profile_top(seconds: float, side: str, top: int = 15) -> str:
     pr = cProfile.Profile()
-    flight(seconds, pr)
+    flight(seconds, pr, side)
     buf = io.StringIO()
     pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(top)
     return buf.getvalue()
 
 
-def _baseline(dirpath: str, seconds: float) -> dict[str, float]:
+def _baseline(dirpath: str, seconds: float, side: str) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=dirpath)
     r = subprocess.run(
-        [sys.executable, __file__, "--seconds", str(seconds), "--json"],
+        [sys.executable, __file__, "--seconds", str(seconds), "--json"]
+        + (["--side", side] if side != "controller" else []),  # older copies: no --side
         cwd=dirpath,
         env=env,
         check=True,
@@ -174,9 +195,15 @@ def main() -> None:
     ap.add_argument("--no-profile", action="store_true")
     ap.add_argument("--baseline", help="another checkout to measure alongside, in turn")
     ap.add_argument("--json", action="store_true", help="one run, its figures as JSON")
+    ap.add_argument(
+        "--side",
+        choices=("controller", "vehicle"),
+        default="controller",
+        help="whose calls are timed and profiled (the vehicle's: pack, handle, advance)",
+    )
     args = ap.parse_args()
     if args.json:
-        print(json.dumps(measure(args.seconds)))
+        print(json.dumps(measure(args.seconds, args.side)))
         return
     import numba
 
@@ -189,19 +216,19 @@ def main() -> None:
         runs["baseline"] = []
     for _ in range(args.runs):
         if args.baseline:
-            runs["baseline"].append(_baseline(args.baseline, args.seconds))
-        runs["this tree"].append(measure(args.seconds))
+            runs["baseline"].append(_baseline(args.baseline, args.seconds, args.side))
+        runs["this tree"].append(measure(args.seconds, args.side))
     for name, rs in runs.items():
         med = statistics.median(r["median_us"] for r in rs)
         tail = statistics.median(r["p99_us"] for r in rs)
         each = ", ".join(f"{r['median_us']:.1f}" for r in rs)
         print(
-            f"{name:10}: controller CPU per period: median {med:.1f} µs, p99 {tail:.1f} µs "
+            f"{name:10}: {args.side} CPU per period: median {med:.1f} µs, p99 {tail:.1f} µs "
             f"(medians of {len(rs)} runs of {int(rs[0]['periods'])} periods; runs: {each})"
         )
     if not args.no_profile:
         print("\ncProfile of the in-flight calls (tottime):")
-        print(profile_top(args.seconds))
+        print(profile_top(args.seconds, args.side))
 
 
 if __name__ == "__main__":
