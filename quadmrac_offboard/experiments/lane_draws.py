@@ -1,14 +1,20 @@
-"""The random draws of a lane group across SIMD lanes (issue 23).
+"""The random draws of a lane group, lane by lane in one loop (issue 23).
 
 Each run keeps its own generator (:mod:`sim_bridge.rng`: a splitmix64 counter), so the
-LANES counters of a group advance side by side: one 64-bit output per lane per draw,
-mixed in a loop over the lanes that LLVM vectorises (AVX2 has no 64-bit multiply: it is
-emulated by 32-bit ones, still cheaper than eight scalar chains). The ziggurat's fast
-path (a table look-up and one compare: 98.8 % of draws) is vectorised too; a lane whose
-draw is rejected finishes that draw in scalar code, continuing its own stream exactly as
-:func:`sim_bridge.rng.normal` would. So every lane draws the same numbers, in the same
-order, as the scalar kernel's :func:`sim_bridge.stepping.draws_at` does for that run:
-the draws are equal to the bit, not within a tolerance.
+LANES counters of a group advance side by side, in one contiguous row: one 64-bit output
+per lane per draw and the ziggurat's fast path (a table look-up and one compare: 98.8 %
+of draws) in one loop over the lanes. A lane whose draw is rejected is a bit of a mask,
+and finishes that draw in scalar code, continuing its own stream exactly as
+:func:`sim_bridge.rng.normal` would (:func:`sim_bridge.rng.normal_from`). So every lane
+draws the same numbers, in the same order, as the scalar kernel's
+:func:`sim_bridge.stepping.draws_at` does for that run: equal to the bit, not within a
+tolerance.
+
+LLVM does not put the mixer in SIMD registers (AVX2 has no 64-bit multiply; written as
+32-bit halves, it recombines them into scalar ``imulq``): the loop runs unrolled, scalar.
+What this saves against per-run ``draws_at`` is the glue: one schedule per group as
+countdowns instead of two divisions per run and step, no copy of the draws into the
+group's rows, no writes of rows without noise (docs/performance.md, "Batch across lanes").
 
 This path needs the group's noise models to agree in their structure (the same hold
 periods, the same channels with a non-zero deviation): :func:`uniform_noise` tells; the
@@ -46,8 +52,9 @@ from sim_bridge.rng import (
 )
 
 # Runs per lane group: two AVX2 registers of float64 per quantity, so each loop of the
-# lane kernel has two independent dependency chains (its step is a long chain). 4 was
-# not measured against 8.
+# lane kernel has two independent dependency chains (its step is a long chain). 4 lanes
+# measured 143 ns per run-step against 8's 110 (one thread; LANES = 4 in a copy of the
+# tree, timed as benchmarks/lanes_phases.py --whole does).
 LANES = 8
 
 # Inlined into the lane kernel (so its row offsets are constants), numpy's error model
