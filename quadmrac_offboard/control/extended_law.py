@@ -29,6 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.control.axis_out import advance_reference, write_diag
 from quadmrac_offboard.control.laws import (
     LAW_DEADZONE,
     LAW_EMOD,
@@ -39,23 +40,10 @@ from quadmrac_offboard.control.laws import (
     smooth_mu,
 )
 from quadmrac_offboard.control.layout import (
-    D_E0,
-    D_E1,
-    D_ENORM,
-    D_EPB,
-    D_MU,
-    D_PHI,
-    D_RATE,
-    D_THETA,
-    D_UAD,
-    D_UNOM,
-    D_XM0,
-    D_XM1,
     EX_BIAS,
     EX_DKR,
     EX_DKX0,
     EX_DKX1,
-    N_DA,
     N_EXT,
     N_EXT_STATE,
     P_ADAPT_DT_MAX,
@@ -81,7 +69,6 @@ from quadmrac_offboard.control.layout import (
     P_X_HI,
     P_X_LO,
     S_EXT,
-    S_RM,
     S_THETA,
     S_XM,
 )
@@ -211,22 +198,8 @@ def extended_axis_step(
                 theta_rate = (w_new - w) / h if h > 0.0 else 0.0
                 theta = w_new
             state[q] = w_new
-        o = S_RM + 6 * axis
-        state[ix] = state[o] * xm0 + state[o + 1] * xm1 + state[o + 4] * r
-        state[ix + 1] = state[o + 2] * xm0 + state[o + 3] * xm1 + state[o + 5] * r
-    b = axis * N_DA
-    diag[b + D_PHI] = phi
-    diag[b + D_RATE] = theta_rate
-    diag[b + D_E0] = e0
-    diag[b + D_E1] = e1
-    diag[b + D_ENORM] = e_norm
-    diag[b + D_EPB] = epb
-    diag[b + D_MU] = mu
-    diag[b + D_UNOM] = u_nom
-    diag[b + D_UAD] = u_ad
-    diag[b + D_THETA] = theta
-    diag[b + D_XM0] = xm0
-    diag[b + D_XM1] = xm1
+        advance_reference(state, axis, ix, xm0, xm1, r)
+    write_diag(diag, axis, phi, theta_rate, e0, e1, e_norm, epb, mu, u_nom, u_ad, theta, xm0, xm1)
     return u
 
 

@@ -19,6 +19,7 @@ from quadmrac_offboard.control.actuator_model import (
     actuator_observe,
     actuator_resync,
 )
+from quadmrac_offboard.control.axis_out import advance_reference, write_diag
 from quadmrac_offboard.control.extended_law import extended_axis_step
 from quadmrac_offboard.control.laws import (
     LAW_PROJECTION,
@@ -47,20 +48,8 @@ from quadmrac_offboard.control.layout import (
     C_Z_REF,
     D_ALT_E,
     D_ALT_I,
-    D_E0,
-    D_E1,
-    D_ENORM,
-    D_EPB,
     D_F_RAW,
     D_MEAS_BAD,
-    D_MU,
-    D_PHI,
-    D_RATE,
-    D_THETA,
-    D_UAD,
-    D_UNOM,
-    D_XM0,
-    D_XM1,
     M_PHI,
     M_PHI_D,
     M_PSI,
@@ -69,7 +58,6 @@ from quadmrac_offboard.control.layout import (
     M_THETA_D,
     M_Z,
     M_Z_D,
-    N_DA,
     N_DIAG,
     N_MEAS,
     N_STATE,
@@ -259,22 +247,8 @@ def axis_step(
         if law == LAW_PROJECTION:
             theta = clip_to_ball(theta, axp[axis, P_THETA_MAX])
         state[it] = theta
-        o = S_RM + 6 * axis
-        state[ix] = state[o] * xm0 + state[o + 1] * xm1 + state[o + 4] * r
-        state[ix + 1] = state[o + 2] * xm0 + state[o + 3] * xm1 + state[o + 5] * r
-    b = axis * N_DA
-    diag[b + D_PHI] = phi
-    diag[b + D_RATE] = rate
-    diag[b + D_E0] = e0
-    diag[b + D_E1] = e1
-    diag[b + D_ENORM] = e_norm
-    diag[b + D_EPB] = epb
-    diag[b + D_MU] = mu
-    diag[b + D_UNOM] = u_nom
-    diag[b + D_UAD] = u_ad
-    diag[b + D_THETA] = theta
-    diag[b + D_XM0] = xm0
-    diag[b + D_XM1] = xm1
+        advance_reference(state, axis, ix, xm0, xm1, r)
+    write_diag(diag, axis, phi, rate, e0, e1, e_norm, epb, mu, u_nom, u_ad, theta, xm0, xm1)
     return u
 
 
