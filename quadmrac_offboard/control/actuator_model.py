@@ -31,11 +31,14 @@ from numba import njit
 
 from quadmrac_offboard.control.layout import (
     AC_ACTIVE,
+    AC_AF,
     AC_BETA,
     AC_CAND,
     AC_COUNT,
+    AC_DT,
     AC_HAVE,
     AC_J,
+    AC_LAM,
     AC_RATE_PREV,
     AC_S1,
     AC_SU,
@@ -45,6 +48,7 @@ from quadmrac_offboard.control.layout import (
     AC_SYY,
     AC_TF,
     AC_U_PREV,
+    AK_A,
     AK_ST,
     AK_STT,
     AK_STY,
@@ -150,6 +154,24 @@ def choose(axp: np.ndarray, state: np.ndarray, axis: int, dt: float) -> None:
 
 
 @njit(cache=True, inline="always")
+def _factors(axp: np.ndarray, state: np.ndarray, axis: int, dt: float) -> None:
+    """The exponential factors of a sample of ``dt`` (forgetting, the lead filter, every
+    candidate's lag), computed again only when dt changes: 12 exponentials per axis and
+    sample were most of the model's cost in a batch run, where dt never changes. The other
+    inputs (forget_s, the filter's and the grid's time constants) are the config's, fixed
+    for a controller's life."""
+    b = _base(axis)
+    if state[b + AC_DT] == dt:
+        return
+    state[b + AC_DT] = dt
+    state[b + AC_LAM] = math.exp(-dt / axp[axis, P_ACT_FORGET_S])
+    state[b + AC_AF] = math.exp(-dt / axp[axis, P_ACT_TF_S])
+    step = axp[axis, P_ACT_TAU_STEP]
+    for j in range(1, N_TAU):
+        state[b + AC_CAND + N_AC_CAND * j + AK_A] = math.exp(-dt / (j * step))
+
+
+@njit(cache=True, inline="always")
 def actuator_observe(
     axp: np.ndarray, state: np.ndarray, axis: int, rate: float, dt: float, adapt: bool
 ) -> None:
@@ -162,7 +184,8 @@ def actuator_observe(
     b = _base(axis)
     if state[b + AC_HAVE] != 0.0 and adapt:
         acc = (rate - state[b + AC_RATE_PREV]) / dt
-        lam = math.exp(-dt / axp[axis, P_ACT_FORGET_S])
+        _factors(axp, state, axis, dt)
+        lam = state[b + AC_LAM]
         u = state[b + AC_U_PREV]
         state[b + AC_SUU] = lam * state[b + AC_SUU] + u * u
         state[b + AC_SU] = lam * state[b + AC_SU] + u
@@ -200,14 +223,14 @@ def actuator_command(
         return u_law
     b = _base(axis)
     u = u_law
-    step = axp[axis, P_ACT_TAU_STEP]
+    _factors(axp, state, axis, dt)
     if state[b + AC_ACTIVE] != 0.0:
         j = int(state[b + AC_J])
         beta = state[b + AC_BETA]
-        a = math.exp(-dt / (j * step))
+        a = state[b + AC_CAND + N_AC_CAND * j + AK_A]
         target = u_law
         if beta < 1.0:
-            af = math.exp(-dt / axp[axis, P_ACT_TF_S])
+            af = state[b + AC_AF]
             target = af * state[b + AC_TF] + (1.0 - af) * u_law
         state[b + AC_TF] = target
         t = state[b + AC_CAND + N_AC_CAND * j + AK_T]
@@ -219,9 +242,9 @@ def actuator_command(
     else:
         state[b + AC_TF] = u_law
     for j in range(1, N_TAU):
-        k = b + AC_CAND + N_AC_CAND * j + AK_T
-        a = math.exp(-dt / (j * step))
-        state[k] = a * state[k] + (1.0 - a) * u
+        k = b + AC_CAND + N_AC_CAND * j
+        a = state[k + AK_A]
+        state[k + AK_T] = a * state[k + AK_T] + (1.0 - a) * u
     state[b + AC_U_PREV] = u
     return u
 

@@ -64,10 +64,14 @@ S_ACT = S_ANGLE_EST + 3
     AC_SUY,
     AC_SY,
     AC_SYY,
-) = range(14)
-AC_CAND = 14
-AK_T, AK_SUT, AK_STT, AK_ST, AK_STY = range(5)  # per candidate: T_j and its sums
-N_AC_CAND = 5
+    AC_DT,  # the sample interval the factors below are for (0: none yet)
+    AC_LAM,  # the forgetting factor e^(-dt/forget_s) at AC_DT
+    AC_AF,  # the lead filter's factor e^(-dt/tf) at AC_DT
+) = range(17)
+AC_CAND = 17
+# per candidate: T_j, its sums, and its lag's factor a_j = e^(-dt/τ_j) at AC_DT
+AK_T, AK_SUT, AK_STT, AK_ST, AK_STY, AK_A = range(6)
+N_AC_CAND = 6
 N_TAU = 11  # candidate lags 0, 1, ..., 10 x P_ACT_TAU_STEP (0: no lag, u acts at once)
 N_ACT_STATE = AC_CAND + N_AC_CAND * N_TAU
 N_STATE = S_ACT + 3 * N_ACT_STATE
