@@ -12,16 +12,26 @@ run's time. tests/test_plant.py checks the distribution (moments, tails, KS).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 import numpy as np
-from numba import uint64
+from numba import njit, uint64
 
-from quadmrac_offboard.common.jit import hot
+from quadmrac_offboard.common.jit import OPTIONS, hot
 
 _GOLDEN = uint64(0x9E3779B97F4A7C15)
 _M1 = uint64(0xBF58476D1CE4E5B9)
 _M2 = uint64(0x94D049BB133111EB)
 _TWO_M53 = 1.0 / 9007199254740992.0  # 2**-53: a 53-bit integer to [0, 1)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def inline_hot(fn: F) -> F:
+    """A hot kernel inlined into its callers in numba's IR (the lane kernel's loops need
+    it unrolled in place)."""
+    return cast(F, njit(**OPTIONS, inline="always")(fn))
 
 
 def _mix64(z: int) -> int:
@@ -48,13 +58,19 @@ def new_state(seed: int, stream: int = 0) -> np.ndarray:
     return s
 
 
-@hot
-def next_u64(s: np.ndarray) -> np.uint64:
-    s[0] = s[0] + _GOLDEN
-    z = s[0]
+@inline_hot
+def mix(z: np.uint64) -> np.uint64:
+    """splitmix64's output function of counter value ``z`` (compiled; _mix64 is the
+    same on a Python int)."""
     z = (z ^ (z >> uint64(30))) * _M1
     z = (z ^ (z >> uint64(27))) * _M2
     return z ^ (z >> uint64(31))
+
+
+@hot
+def next_u64(s: np.ndarray) -> np.uint64:
+    s[0] = s[0] + _GOLDEN
+    return mix(s[0])
 
 
 @hot
@@ -97,6 +113,14 @@ def _normal_tail(s: np.ndarray, negative: bool) -> float:
     return -(_ZIG_R + x) if negative else _ZIG_R + x
 
 
+@inline_hot
+def layer_and_u(bits: np.uint64) -> tuple[int, float]:
+    """What the ziggurat reads from one 64-bit output: the layer (the low 7 bits) and u in
+    [-1, 1) (the top 53). Disjoint bits, so the two are independent (Doornik's point
+    against reusing one uniform for both)."""
+    return int(bits & uint64(_ZIG_N - 1)), 2.0 * (float(bits >> uint64(11)) * _TWO_M53) - 1.0
+
+
 @hot
 def normal_from(s: np.ndarray, bits: np.uint64) -> float:
     """Standard normal (ziggurat) whose first 64-bit output is ``bits`` (``s`` is past
@@ -105,10 +129,7 @@ def normal_from(s: np.ndarray, bits: np.uint64) -> float:
     zx = _ZIG_X
     zr = _ZIG_RATIO
     while True:
-        i = int(bits & uint64(_ZIG_N - 1))
-        # The top 53 bits give u in [-1, 1); the low 7 the layer: disjoint bits, so the
-        # two are independent (Doornik's point against reusing one uniform for both).
-        u = 2.0 * (float(bits >> uint64(11)) * _TWO_M53) - 1.0
+        i, u = layer_and_u(bits)
         if abs(u) < zr[i]:
             return u * zx[i]  # inside the layer's core rectangle
         if i == 0:

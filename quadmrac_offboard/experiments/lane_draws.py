@@ -41,15 +41,7 @@ from sim_bridge.disturbances import (
     NM_ZETA_MAX,
     NM_ZETA_STD,
 )
-from sim_bridge.rng import (
-    _GOLDEN,
-    _M1,
-    _M2,
-    _TWO_M53,
-    _ZIG_RATIO,
-    _ZIG_X,
-    normal_from,
-)
+from sim_bridge.rng import _GOLDEN, _ZIG_RATIO, _ZIG_X, layer_and_u, mix, normal_from
 
 # Runs per lane group: two AVX2 registers of float64 per quantity, so each loop of the
 # lane kernel has two independent dependency chains (its step is a long chain). 4 lanes
@@ -86,13 +78,6 @@ def uniform_noise(nm: np.ndarray) -> bool:
 
 
 @_draw
-def _mix(c: np.uint64) -> np.uint64:
-    z = (c ^ (c >> uint64(30))) * _M1
-    z = (z ^ (z >> uint64(27))) * _M2
-    return z ^ (z >> uint64(31))
-
-
-@_draw
 def _normal_lanes(
     g: np.ndarray, out: int, std: int, ctr: np.ndarray, live: np.ndarray, rngs: np.ndarray
 ) -> None:
@@ -109,9 +94,7 @@ def _normal_lanes(
     for j in range(W):
         c = ctr[j] + _GOLDEN * live[j]
         ctr[j] = c
-        z = _mix(c)
-        i = z & uint64(127)
-        u = 2.0 * (float(z >> uint64(11)) * _TWO_M53) - 1.0
+        i, u = layer_and_u(mix(c))
         o = out * W + j
         dead = live[j] == uint64(0)
         g[o] = g[o] if dead else g[std * W + j] * (u * zx[i])
@@ -122,7 +105,7 @@ def _normal_lanes(
         if rejected & (1 << j):
             s = rngs[j]
             s[0] = ctr[j]
-            g[out * W + j] = g[std * W + j] * normal_from(s, _mix(ctr[j]))
+            g[out * W + j] = g[std * W + j] * normal_from(s, mix(ctr[j]))
             ctr[j] = s[0]
 
 
