@@ -733,9 +733,7 @@ def run_lane_group(
         _ref_model_transition(axp[j], state, ctrl_dt)
         for q in range(N_STATE):
             g[(G_ST + q) * W + j] = state[q]
-    alive = 0
-    for j in range(W):
-        alive |= 1 << j
+    alive = W  # lanes still running; live[j] = 1 for each of them
     vector_draws = uniform_noise(nm)
     left[0] = 0
     left[1] = 0
@@ -753,7 +751,7 @@ def run_lane_group(
             draws_lanes(k, g, G_NM, G_DR, ctr, live, rngs, left)
         else:
             for j in range(W):
-                if alive & (1 << j):
+                if live[j]:
                     draws_at(k, rngs[j], nm[j], drs[j])
                 for q in range(N_DR):
                     g[(G_DR + q) * W + j] = drs[j, q]
@@ -795,8 +793,8 @@ def run_lane_group(
                 v = g[(G_X + q) * W + j]
                 g[G_FIN * W + j] += v - v  # 0 when finite, NaN otherwise
         for j in range(W):
-            if g[G_FIN * W + j] != 0.0 and alive & (1 << j):
-                alive &= ~(1 << j)
+            if g[G_FIN * W + j] != 0.0 and live[j]:
+                alive -= 1
                 live[j] = 0
                 for q in range(N_MT):
                     metrics[j, q] = g[(G_MT + q) * W + j]
@@ -810,7 +808,7 @@ def run_lane_group(
     if alive == 0:
         return
     for j in range(W):
-        if alive & (1 << j):
+        if live[j]:
             for q in range(N_MT):
                 metrics[j, q] = g[(G_MT + q) * W + j]
             for i in range(3):
