@@ -14,30 +14,32 @@ from __future__ import annotations
 import logging
 import socket
 import time
+from abc import ABC, abstractmethod
 from typing import Any
 
 from quadmrac_offboard.common.errors import QuadmracError
 from quadmrac_offboard.common.links import LinkSpec
+from quadmrac_offboard.common.transports import RETRY_FIRST_S, RETRY_MAX_S
 
 LOG = logging.getLogger("quadmrac.replay")
 
-RETRY_FIRST_S = 0.25
-RETRY_MAX_S = 2.0
 CONNECT_TIMEOUT_S = 10.0
 
 
-class FrameSink:
+class FrameSink(ABC):
     """Writes frames to a link; ``stats()`` for the stream's summary."""
 
     def __init__(self, spec: LinkSpec) -> None:
         self.spec = spec
         self.sent = 0
 
+    @abstractmethod
     def send(self, frame: bytes) -> None:
-        raise NotImplementedError
+        """Write one frame (blocking), or count it dropped."""
 
+    @abstractmethod
     def close(self) -> None:
-        raise NotImplementedError
+        """Release the link."""
 
     def stats(self) -> dict[str, Any]:
         return {"frames_sent": self.sent}
