@@ -139,9 +139,10 @@ def _flight(seconds: float, profiler: cProfile.Profile | None, side: str) -> lis
                 per_period.append(spent if ctrl else vehicle)
         if app._timer is not None:
             app._timer.cancel()
-        assert app.trace_writer is not None and app.tlog is not None  # both asked for
+        assert app.trace_writer is not None  # asked for
         app.trace_writer.close()
-        app.tlog.close()
+        if app.tlog is not None:
+            app.tlog.close()
         if s.error:
             raise SystemExit(f"the flight failed: {s.error}")
     return per_period

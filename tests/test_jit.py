@@ -49,3 +49,23 @@ def test_fallback_compilation_gives_the_same_step() -> None:
         fallback(c.axp, c.alt, states[1], meas, cmd, 0.004, us[1], diags[1])
         assert np.array_equal(us[0], us[1])
     assert np.array_equal(states[0], states[1]) and np.array_equal(diags[0], diags[1])
+
+
+def test_entry_for_is_the_kernel_for_those_types() -> None:
+    """The entry point computes what the dispatcher computes, for arguments of the types it
+    was taken for."""
+    import numpy as np
+
+    from quadmrac_offboard.common.jit import entry_for
+    from quadmrac_offboard.offboard.signals import OUT_RATES, limits_row, setpoint_fields
+
+    u = np.array([12.0, 0.3, -0.2, 0.1])
+    meas = np.array([0.1, 0.0, -0.2, 0.0, 0.3, 0.0, 1.0, 0.0])
+    diag = np.zeros(60)
+    lim = limits_row((2.0, 2.0, 1.0), 30.0, (3.0, 3.0, 1.5))
+    a, b = np.zeros(8), np.zeros(8)
+    call = entry_for(setpoint_fields, (OUT_RATES, u, meas, diag, lim, a))
+    assert call is not setpoint_fields  # this numba has the overloads
+    call(OUT_RATES, u, meas, diag, lim, a)
+    setpoint_fields(OUT_RATES, u, meas, diag, lim, b)
+    assert a.tolist() == b.tolist() and a[7] == 0.4

@@ -70,3 +70,24 @@ def test_writer_with_a_clock_and_its_description(tmp_path: Path) -> None:
     while (m := log.recv_match(type="ATTITUDE")) is not None:
         stamps.append(m._timestamp)
     assert stamps[-1] - stamps[0] == pytest.approx(5.0, abs=1e-6)  # what pymavlink shows
+
+
+def test_records_reach_the_os_within_the_flush_interval(tmp_path: Path) -> None:
+    """Blocks, not a write() per record: a record waits at most FLUSH_S (checked at the
+    next record), and close() hands over the rest."""
+    import time
+
+    from quadmrac_offboard.common.tlog import FLUSH_S, TlogWriter
+
+    p = tmp_path / "t.tlog"
+    w = TlogWriter(p, clock=lambda: 1_000_000)
+    frame = bytes.fromhex("fd0900000001010000000000000000000403031234")
+    w.write(frame)
+    assert p.stat().st_size == 0  # waiting in the block
+    time.sleep(FLUSH_S * 1.5)
+    w.write(frame)  # past the interval: both go out
+    assert p.stat().st_size == 2 * (8 + len(frame))
+    w.write(frame)
+    w.close()
+    assert p.stat().st_size == 3 * (8 + len(frame))
+    assert w.records == 3

@@ -288,6 +288,22 @@ class MavCodec:
                 out.append(f)
         return out
 
+    @property
+    def seq(self) -> int:
+        """The sequence number of the next frame sent."""
+        return int(self._tx.seq)
+
+    def count_decoded(self, decoded: int, skipped: int) -> None:
+        """Frames decoded and skipped elsewhere (the in-flight path's), counted here."""
+        self.rx_frames += decoded
+        self.skipped += skipped
+
+    def count_sent(self, frame: bytes) -> None:
+        """A frame packed elsewhere with :attr:`seq` (the in-flight path's) went out."""
+        self._tx.seq = (self._tx.seq + 1) % 256
+        self.tx_frames += 1
+        self.tx_bytes += len(frame)
+
     def split(self, data: bytes | bytearray) -> list[tuple[int, int]]:
         """The (start, end) of the frames in ``data``; what is not a frame is counted."""
         return split_frames(data, self.rejects)

@@ -29,6 +29,7 @@ def euler_to_body_rates(phi: float, theta: float, dphi: float, dth: float, dpsi:
     return (dphi - dpsi * st, dth * cp + dpsi * sp * ct, -dth * sp + dpsi * cp * ct)
 
 
+@njit(cache=True)
 def euler_to_quaternion(phi: float, theta: float, psi: float) -> tuple[float, float, float, float]:
     """ZYX Euler angles -> (w, x, y, z)."""
     cr, sr = math.cos(phi / 2), math.sin(phi / 2)

@@ -60,10 +60,16 @@ class AnchoredClock:
         return self._last_us
 
 
+FLUSH_S = 0.1  # records are handed to the OS at least this often (wall clock)
+FLUSH_BYTES = 1 << 16  # ... or when this much is waiting
+
+
 class TlogWriter:
-    """Appends records and flushes each one to the OS, so a crash loses at most the last
-    (between :meth:`hold` and :meth:`release`, the records of one input: a controller
-    writes what it received and what it answered with one ``write()``, not four).
+    """Appends records, handed to the OS in blocks: when FLUSH_S of wall time has passed
+    since the last block or FLUSH_BYTES are waiting, and at :meth:`close`. A crash loses
+    at most the records of the last FLUSH_S it wrote (a ``write()`` per record cost the
+    1 kHz loops more than the control step itself: about a fifth of the lockstep
+    period on both sides).
 
     ``clock`` (µs since 1970) stamps the records whose time is not given; default: the
     wall clock."""
@@ -74,35 +80,53 @@ class TlogWriter:
         self._fh: BinaryIO | None = self.path.open("wb", buffering=0)
         self.records = 0
         self.clock = clock or wall_us
-        self._first: tuple[int, int] | None = None  # (stamp, wall) of the first record
-        self._last = (0, 0)
-        self._held: list[bytes] | None = None  # records waiting for release()
+        # (stamp, monotonic s) of the first and the last record; the wall clock (µs) at the
+        # first
+        self._first: tuple[int, float] | None = None
+        self._last: tuple[int, float] = (0, 0.0)
+        self._first_wall_us = 0
+        self._buf = bytearray()  # records not yet handed to the OS
+        self._flush_at = time.monotonic() + FLUSH_S
+        self._held = False  # between hold() and release(): no flush
+
+    def _wrote(self, n: int, ts: int) -> None:
+        """``n`` records stamped up to ``ts`` are in the buffer."""
+        self.records += n
+        now = time.monotonic()
+        self._last = (ts, now)
+        if self._first is None:
+            self._first = self._last
+            self._first_wall_us = wall_us()
+        if not self._held and (len(self._buf) >= FLUSH_BYTES or now >= self._flush_at):
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand the waiting records to the OS (one ``write()``)."""
+        if self._buf and self._fh is not None:
+            self._fh.write(self._buf)
+            self._buf.clear()
+        self._flush_at = time.monotonic() + FLUSH_S
 
     def write(self, data: bytes, t_us: int | None = None) -> None:
         if self._fh is None:
             return
         ts = self.clock() if t_us is None else t_us
-        if self._held is not None:
-            self._held.append(_TS.pack(ts) + data)
-        else:
-            self._fh.write(_TS.pack(ts) + data)  # unbuffered: one write() per record
-        self.records += 1
-        self._last = (ts, wall_us())
-        if self._first is None:
-            self._first = self._last
+        self._buf += _TS.pack(ts)
+        self._buf += data
+        self._wrote(1, ts)
 
     def describe(self) -> dict[str, Any]:
         """For a run's report: the file, its records, what its stamps are, and the span
         of the stamps beside the wall time the run took."""
-        first = self._first or (0, 0)
+        first = self._first or (0, 0.0)
         name = getattr(self.clock, "name", None)
         return {
             "path": str(self.path),
             "records": self.records,
             "stamps": "wall clock" if self.clock is wall_us else f"wall clock at start + {name}",
             "stamp_span_s": (self._last[0] - first[0]) / 1e6,
-            "wall_start_us": first[1],
-            "wall_s": (self._last[1] - first[1]) / 1e6,
+            "wall_start_us": self._first_wall_us,
+            "wall_s": self._last[1] - first[1],
         }
 
     def write_datagram(
@@ -120,34 +144,49 @@ class TlogWriter:
         if self._fh is None:
             return
         stamp = _TS.pack(ts)
-        recs = [
-            stamp + data[a:b]
-            for a, b in (split_frames(data, Counter()) if spans is None else spans)
-        ]
-        if not recs:
+        buf = self._buf
+        n = 0
+        for a, b in split_frames(data, Counter()) if spans is None else spans:
+            buf += stamp
+            buf += data[a:b]
+            n += 1
+        if n:
+            self._wrote(n, ts)
+
+    def write_answered(
+        self, t_us: int, data: bytes, spans: list[int], answer: bytes, t_answer: int
+    ) -> None:
+        """A datagram's frames (``spans``: start, end, start, end...) stamped ``t_us`` and
+        the frame that answered it (if any) stamped ``t_answer``: what write_datagram()
+        and write() write, in one call, for the in-flight path."""
+        if self._fh is None or not spans:
             return
-        if self._held is not None:
-            self._held.extend(recs)
+        stamp = _TS.pack(t_us)
+        buf = self._buf
+        for k in range(0, len(spans), 2):
+            buf += stamp
+            buf += data[spans[k] : spans[k + 1]]
+        n = len(spans) // 2
+        if answer:
+            buf += _TS.pack(t_answer)
+            buf += answer
+            self._wrote(n + 1, t_answer)
         else:
-            self._fh.write(b"".join(recs))  # one write() per datagram
-        self.records += len(recs)
-        self._last = (ts, wall_us())
-        if self._first is None:
-            self._first = self._last
+            self._wrote(n, t_us)
 
     def hold(self) -> None:
-        """Keep the records written from now on until :meth:`release` (the same bytes,
-        stamped as they are written; one system call for all of them)."""
-        if self._held is None:
-            self._held = []
+        """No block goes to the OS until :meth:`release` (the records of one input and
+        the answers to it stay together)."""
+        self._held = True
 
     def release(self) -> None:
-        held, self._held = self._held, None
-        if held and self._fh is not None:
-            self._fh.write(b"".join(held))
+        self._held = False
+        if len(self._buf) >= FLUSH_BYTES or time.monotonic() >= self._flush_at:
+            self.flush()
 
     def close(self) -> None:
-        self.release()
+        self._held = False
+        self.flush()
         if self._fh is not None:
             os.fsync(self._fh.fileno())
             self._fh.close()

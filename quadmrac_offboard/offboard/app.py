@@ -36,8 +36,16 @@ from quadmrac_offboard.common.transports import (
 )
 from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
+from quadmrac_offboard.offboard import period_kernel as pk
+from quadmrac_offboard.offboard.fast_period import FastPeriod
 from quadmrac_offboard.offboard.latency import LatencyHistogram
-from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
+from quadmrac_offboard.offboard.session import (
+    HEARTBEAT_PERIOD_S,
+    TIME_JUMP_S,
+    WANTED_MSGIDS,
+    FlightSession,
+    Phase,
+)
 from quadmrac_offboard.results import TraceWriter, write_trace_csv
 
 LOG = logging.getLogger(__name__)
@@ -73,6 +81,7 @@ class FlyApp:
         link_faults: FaultProfile | None = None,
         trace: str | Path | None = None,
         keep_trace: bool = True,
+        fast: bool = True,
     ) -> None:
         self.cfg = cfg
         self.link = parse_link(connect) if isinstance(connect, str) else connect
@@ -98,6 +107,10 @@ class FlyApp:
             "the vehicle's time since boot (ATTITUDE.time_boot_ms)",
         )
         self.tlog = TlogWriter(tlog, vehicle_clock) if tlog else None
+        # The in-flight path (offboard/fast_period.py): steady flight in one compiled call
+        # per datagram; off (``fast=False``) the general path takes every datagram, as it
+        # does on a signed link (whose frames need their signatures checked).
+        self.fast = self._fast_period() if fast and signing is None else None
         self.tlog_path = str(tlog) if tlog else None
         # With a fault profile, the link faults act on this socket (in-process injection).
         udp = self.link.kind in ("udpin", "udpout")
@@ -147,6 +160,64 @@ class FlyApp:
         self._said = 0  # session events already shown
         self._interrupted = False
 
+    def _fast_period(self) -> FastPeriod:
+        s = self.session
+        return FastPeriod(
+            s,
+            WANTED_MSGIDS,
+            {
+                pk.F_DURATION: s.duration_s,
+                pk.F_DT_MIN: self.cfg.offboard.dt_min_s,
+                pk.F_DT_MAX: self.cfg.offboard.dt_max_s,
+                pk.F_HB_PERIOD: HEARTBEAT_PERIOD_S,
+                pk.F_TIME_JUMP: TIME_JUMP_S,
+                pk.F_SYSID: self.cfg.offboard.sysid,
+                pk.F_COMPID: self.cfg.offboard.compid,
+            },
+        )
+
+    def _fly_fast(self, data: bytes) -> bool:
+        """A datagram of the steady flight through the in-flight path; False (nothing
+        done) if it is not one the path covers. What _from_vehicle and _after_input do,
+        less what cannot happen in steady flight: no event, no end, no earlier deadline
+        (the armed timer stays; it fires, finds nothing due and re-arms)."""
+        t_in = time.perf_counter()
+        tlog = self.tlog
+        stamp = tlog.clock() if tlog is not None else 0  # before the vehicle's time moves
+        fast = self.fast
+        assert fast is not None
+        codec = self.codec
+        size = fast.run(data, time.monotonic(), codec.seq)
+        if size == pk.BAIL:
+            return False
+        codec.count_decoded(fast.rx, fast.skipped)
+        self.rx += fast.rx
+        if size:
+            frame = fast.out[:size].tobytes()
+            codec.count_sent(frame)
+            self.tx += 1
+            if self.vehicle_ep is not None:
+                self.vehicle_ep.send(frame, None)
+            else:
+                self.transport.send(frame, self.vehicle if self.vehicle != ("", 0) else None)
+            t_out = time.perf_counter()
+            self.latencies.add(t_out - t_in)
+            if self._fly_t0 is None:
+                self._fly_t0 = t_in
+            self._fly_t1 = t_out
+            self._fly_vt = fast.t
+        else:
+            frame = b""
+        if tlog is not None:
+            tlog.write_answered(stamp, data, fast.spans_list(), frame, tlog.clock() if frame else 0)
+        if self.session.gcs.outbox:
+            self._send_gcs()
+        if self._bar is not None:
+            self._tick_bar()
+        if self._timer is None:
+            self._rearm()
+        return True
+
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
             return
@@ -192,6 +263,14 @@ class FlyApp:
             self._from_vehicle(data, addr)
 
     def _from_vehicle(self, data: bytes, addr: Addr) -> None:
+        fast = self.fast
+        if (
+            fast is not None
+            and self.vehicle is not None
+            and self.session.in_steady_flight()
+            and self._fly_fast(data)
+        ):
+            return
         t_in = time.perf_counter()
         tlog = self.tlog
         spans = self.codec.split(data)  # once, for the log and the decoder
@@ -442,6 +521,8 @@ class FlyApp:
             "own_socket": self.vehicle_ep is not None,
             "impostor_frames": self.impostor_frames,
             "others": self.gate.stats(),
+            # datagrams the in-flight path took (offboard/fast_period.py)
+            "in_flight_path": self.fast.taken if self.fast is not None else 0,
         }
         if isinstance(self.transport, StreamTransport):  # TCP or serial: its own drops
             doc["link"]["stream"] = self.transport.stats()

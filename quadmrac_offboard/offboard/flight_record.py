@@ -105,10 +105,21 @@ class FlightRecord:
         _sample_into(
             self.metrics, self.theta_ideal, past_sup, block, i, t, time_boot, meas, r4, u, diag, fz
         )
+        self.row_written()
+
+    @property
+    def next_row(self) -> tuple[np.ndarray, int]:
+        """The block and the row the next sample goes into (the in-flight path writes it
+        itself, with the same compiled call, then calls :meth:`row_written`)."""
+        return self._block, self._n
+
+    def row_written(self) -> None:
+        """The block's next row holds a sample now."""
+        i = self._n
         self._n = i + 1
         sink = self.sink
         if sink is not None and not hasattr(sink, "append_block"):
-            sink.append(block[i])
+            sink.append(self._block[i])
         if self._n == BLOCK:
             self._next_block()
 

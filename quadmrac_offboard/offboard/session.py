@@ -182,12 +182,14 @@ class FlightSession:
         self.recover_from: float | None = None  # vehicle time the recovery stream began
         self.vehicle_armed = False
         self.vehicle_mode: px4.Mode | None = None  # as its latest heartbeat shows it
-        self.last_setpoint: Any = None
+        self._last_setpoint: Any = None
+        # The in-flight path's last setpoint, as (its fields, t_ms): the message object is
+        # built only if it is asked for (a repeat), not every period.
+        self._setpoint_fields: tuple[np.ndarray, int] | None = None
         self.other_vehicles: set[int] = set()
         self.rest_sum = np.zeros(N_MEAS)  # pre-arm measurements, averaged: initial state
         self.rest_n = 0
         self.z_end: float | None = None
-        self.last_meas = np.zeros(N_MEAS)  # attitude the rates output converts at
         self.started_wall: float | None = None
         self.last_timer_wall = -math.inf
         self.offboard_denials = 0
@@ -294,6 +296,22 @@ class FlightSession:
             self._set_phase(Phase.DONE)
         elif not self.finished:
             self._set_phase(Phase.DONE)
+
+    @property
+    def last_setpoint(self) -> Any:
+        """The last setpoint sent (a pymavlink message), repeated when a sample cannot be
+        stepped on."""
+        if self._setpoint_fields is not None:
+            assert self.encoder is not None
+            fields, t_ms = self._setpoint_fields
+            self._last_setpoint = self.encoder.message(fields.tolist(), t_ms)
+            self._setpoint_fields = None
+        return self._last_setpoint
+
+    @last_setpoint.setter
+    def last_setpoint(self, sp: Any) -> None:
+        self._last_setpoint = sp
+        self._setpoint_fields = None
 
     def take_queued(self) -> list[Any]:
         """Messages the session produced outside an input (an interrupt, an abort)."""
@@ -443,8 +461,39 @@ class FlightSession:
     def _on_local_position(self, m: Any) -> None:
         z, vz = float(m.z), float(m.vz)
         if math.isfinite(z) and math.isfinite(vz):
-            self.z_up, self.vz_up = -z, -vz
-            self.altitude_source = "LOCAL_POSITION_NED"
+            self.altitude_from(-z, -vz)
+
+    def altitude_from(self, z_up: float, vz_up: float) -> None:
+        self.z_up, self.vz_up = z_up, vz_up
+        self.altitude_source = "LOCAL_POSITION_NED"
+
+    # ------------------------------------------------------------------ in-flight path
+    def in_steady_flight(self) -> bool:
+        """Whether a sample now would only be stepped on (no phase change, command retry,
+        resync or message due but those the in-flight path checks per datagram): what
+        offboard/fast_period.py may take over."""
+        if self.phase is not Phase.FLY or self.t0 is None or self.t_prev is None:
+            return False
+        if self.link_lost_since is not None or self.mode_unconfirmed or self._resync_next:
+            return False
+        if self._queued or self.commands.table is not None or self.last_att_wall is None:
+            return False
+        fz = self.record.freezes
+        return not (fz and "theta_at_resume" not in fz[-1])
+
+    def stepped(self, wall: float, vt: float, dt: float, fields: np.ndarray, t_ms: int) -> None:
+        """The in-flight path stepped on a sample at vehicle time ``vt`` (its setpoint:
+        ``fields`` at ``t_ms``, the message built only if it is asked for): what
+        _on_attitude, _fly and _step do besides the compiled work."""
+        self.last_att_wall = wall
+        self.advanced_wall = wall
+        self.vt = vt
+        self.t_prev = vt
+        self.gcs.h_s = dt
+        self.gcs.diagnostics_due(vt)
+        self._setpoint_fields = (fields, t_ms)
+        self.flight_rate.add(vt)
+        self.record.row_written()
 
     def _on_heartbeat(self, f: Frame, wall: float, out: list[Any]) -> None:
         m = f.msg
@@ -904,7 +953,6 @@ class FlightSession:
             self.ctrl.resync(meas)
         u = self.ctrl.step(meas, r4, dt, freeze=self.mode_unconfirmed or not record)
         self.gcs.h_s = dt
-        self.last_meas = meas
         self.gcs.diagnostics_due(self.vt)
         assert self.encoder is not None
         sp = self.encoder.from_u(u, round(self.vt * 1000), meas, self.ctrl.diag)

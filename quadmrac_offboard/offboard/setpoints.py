@@ -16,8 +16,6 @@ from typing import Any
 import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig
-from quadmrac_offboard.common.kinematics import euler_to_quaternion
-from quadmrac_offboard.control.layout import D_XM0, M_PHI, M_THETA, N_DA, U_F
 from quadmrac_offboard.offboard import signals
 
 # SET_ATTITUDE_TARGET type_mask (MAVLink ATTITUDE_TARGET_TYPEMASK).
@@ -44,6 +42,10 @@ class SetpointEncoder:
         self.hover_n = cfg.plant.mass_kg * cfg.plant.g_mps2
         self.mav = mav
         self.target = target
+        self.kind = signals.OUT_CODES[self.output]
+        self.limits = signals.limits_row(self.torque_max, self.thrust_max, self.rate_limit)
+        self._fields = np.empty(8)
+        self.type_mask = IGNORE_ATTITUDE if self.output == "rates" else IGNORE_RATES
 
     def neutral(self) -> Any:
         """A setpoint that asks for nothing (keeps the stream alive, moves no motor)."""
@@ -61,24 +63,17 @@ class SetpointEncoder:
     def from_u(self, u: np.ndarray, t_ms: int, meas: np.ndarray, diag: np.ndarray) -> Any:
         """The controller's output [F, τx, τy, τz] (rates: Euler-rate commands in the τ
         slots) at measurement ``meas``, with the step's diagnostics ``diag``."""
+        f = self._fields
+        signals.setpoint_fields(self.kind, u, meas, diag, self.limits, f)
+        return self.message(f.tolist(), t_ms)
+
+    def message(self, v: list[float], t_ms: int) -> Any:
+        """The setpoint message of the eight fields ``v`` (signals.setpoint_fields)."""
         ts, tc = self.target
         if self.output == "actuator":
-            c = signals.actuator_controls(u, self.torque_max, self.thrust_max)
-            return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, c)
-        thrust = signals.normalised_thrust(float(u[U_F]), self.thrust_max)
-        if self.output == "rates":
-            # u holds Euler-angle rate commands; PX4 takes body rates.
-            wp, wq, wr = signals.body_rate_command(
-                u, float(meas[M_PHI]), float(meas[M_THETA]), self.rate_limit
-            )
-            return self.mav.set_attitude_target_encode(
-                t_ms, ts, tc, IGNORE_ATTITUDE, LEVEL_Q, wp, wq, wr, thrust
-            )
-        # attitude: the reference models' attitude + thrust
-        xm = [float(diag[i * N_DA + D_XM0]) for i in range(3)]
-        q = list(euler_to_quaternion(xm[0], xm[1], xm[2]))
+            return self.mav.set_actuator_control_target_encode(t_ms * 1000, 0, ts, tc, v)
         return self.mav.set_attitude_target_encode(
-            t_ms, ts, tc, IGNORE_RATES, q, 0.0, 0.0, 0.0, thrust
+            t_ms, ts, tc, self.type_mask, v[:4], v[4], v[5], v[6], v[7]
         )
 
     def level_hover(self, t_ms: int) -> Any:

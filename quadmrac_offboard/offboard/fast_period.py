@@ -1,0 +1,132 @@
+"""The in-flight path: a period of a steady flight in one compiled call
+(offboard/period_kernel.py) and a few lines of bookkeeping, instead of the codec's decode,
+the session's dispatch, the step, the encoder's message and the codec's packer one Python
+call after another. No I/O: the adapter (offboard/app.py) sends and logs what it returns.
+
+The session says when its state is one the kernel covers (FlightSession.in_steady_flight);
+the kernel says, per datagram, whether the datagram is (else it changes nothing and the
+adapter hands the datagram to the general path). Behaviour is the general path's: the same
+frames on the wire, tlog records, trace, score and summary (tests/test_fast_period.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from quadmrac_offboard.common.jit import entry_for
+from quadmrac_offboard.offboard import period_kernel as pk
+from quadmrac_offboard.offboard.signals import N_LIMITS
+
+if TYPE_CHECKING:
+    from quadmrac_offboard.offboard.session import FlightSession
+
+
+class FastPeriod:
+    """The kernel's arrays for one session; :meth:`run` per datagram."""
+
+    def __init__(self, session: FlightSession, wanted: frozenset[int], constants: dict[int, float]):
+        self.s = session
+        self.fs = np.zeros(pk.N_FS)
+        for slot, v in constants.items():
+            self.fs[slot] = v
+        self.wanted = np.zeros(max(wanted) + 1, dtype=np.uint8)
+        self.wanted[list(wanted)] = 1
+        self.scratch = np.zeros(64, dtype=np.uint8)
+        self.out = np.zeros(pk.FRAME_MAX, dtype=np.uint8)
+        self.spans = np.zeros(2 * pk.MAX_SPANS, dtype=np.int64)
+        self.fields = np.zeros(8)
+        # what the arrays were taken from (kept: compared by identity)
+        self._from: tuple[object, ...] = (None, None, None, None)
+        self._args: tuple[np.ndarray, ...] = ()
+        self._call: Callable[..., int] = pk.fly_period
+        self.rx = 0  # the last datagram's frames decoded, and skipped
+        self.skipped = 0
+        self.t = 0.0  # the flight's time at the last step
+        self.taken = 0  # datagrams this path handled
+        # Compiled (or loaded from numba's cache) now, not at the flight's first steady
+        # period: a lockstep vehicle waiting that long for its setpoint advances without
+        # it (vehicle.lockstep_idle_s), and a real-time one flies on a stale setpoint.
+        self._bind(session.record.next_row[0], warm=True)
+
+    def _bind(self, block: np.ndarray, warm: bool = False) -> None:
+        """The arrays of the session's controller, record and encoder (taken again when
+        any of them is replaced: a new design, a new trace block). ``warm``: before the
+        vehicle is known, only to have the kernel compiled for these arrays' types."""
+        s = self.s
+        ctrl, rec, enc = s.ctrl, s.record, s.encoder
+        fs = self.fs
+        if enc is not None:
+            fs[pk.F_TARGET_SYS], fs[pk.F_TARGET_COMP] = enc.target
+            fs[pk.F_KIND] = enc.kind
+            fs[pk.F_MASK] = enc.type_mask
+        else:
+            assert warm
+        limits = enc.limits if enc is not None else np.zeros(N_LIMITS)
+        fs[pk.F_SUP_AFTER] = rec.sup_after_s
+        self._args = (
+            s.commands.cp,
+            s.r4,
+            ctrl.axp,
+            ctrl.alt,
+            ctrl.state,
+            ctrl._meas,
+            ctrl._cmd,
+            ctrl.u,
+            ctrl.diag,
+            rec.metrics,
+            rec.theta_ideal,
+            block,
+            limits,
+            self.fields,
+            self.scratch,
+            self.spans,
+            self.out,
+        )
+        self._from = (ctrl, rec, enc, block)
+        self._call = entry_for(pk.fly_period, (b"", self.wanted, fs, *self._args))
+        if warm:
+            self._from = (None, None, None, None)  # bound for real at the first period
+
+    def run(self, data: bytes, wall: float, seq: int) -> int:
+        """One datagram of the steady flight: pk.BAIL (nothing changed: the general path's
+        to handle), or the size of the answer in :attr:`out` (0: none), the session
+        brought up to date."""
+        if type(data) is not bytes:  # the entry point is compiled for bytes
+            data = bytes(data)
+        s = self.s
+        rec = s.record
+        block, row = rec.next_row
+        ctrl, rec0, enc, block0 = self._from
+        if s.ctrl is not ctrl or rec is not rec0 or s.encoder is not enc or block is not block0:
+            self._bind(block)
+        fs = self.fs
+        assert s.t0 is not None and s.t_prev is not None  # in_steady_flight
+        fs[pk.F_VT] = s.vt
+        fs[pk.F_T0] = s.t0
+        fs[pk.F_T_PREV] = s.t_prev
+        fs[pk.F_LAST_HB_VT] = s.last_hb_vt
+        fs[pk.F_Z_UP] = s.z_up
+        fs[pk.F_VZ_UP] = s.vz_up
+        fs[pk.F_ROW] = row
+        fs[pk.F_SEQ] = seq
+        size = self._call(data, self.wanted, fs, *self._args)
+        if size == pk.BAIL:
+            return size
+        self.taken += 1
+        v = fs.tolist()
+        self.rx = int(v[pk.F_RX])
+        self.skipped = int(v[pk.F_SKIPPED])
+        if v[pk.F_ALT]:
+            s.altitude_from(v[pk.F_Z_UP], v[pk.F_VZ_UP])
+        if size:
+            self.t = v[pk.F_T]
+            s.stepped(wall, v[pk.F_VT], v[pk.F_DT], self.fields, int(v[pk.F_T_MS]))
+        return size
+
+    def spans_list(self) -> list[int]:
+        """start, end, start, end... of the last datagram's frames."""
+        n = int(self.fs[pk.F_SPANS])
+        return self.spans[: 2 * n].tolist()

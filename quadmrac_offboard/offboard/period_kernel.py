@@ -1,0 +1,290 @@
+"""The in-flight control period in one compiled call: a datagram from the vehicle in, the
+setpoint frame out. No I/O (bytes in, bytes into a caller's array).
+
+It covers the steady state of a flight only: unsigned MAVLink 2 frames of the vehicle
+(``target``) with good CRCs, at most one ATTITUDE, LOCAL_POSITION_NED, and frames the
+controller does not read (skipped, as the codec's ``wanted`` skips them); the vehicle's
+clock advancing by less than the time-jump limit, no heartbeat due, the flight not at its
+end, the sample interval not below dt_min, every measured value finite. Anything else
+(a heartbeat, an ACK, a bad CRC, junk, a gap, the flight's end...) returns BAIL before
+anything is changed, and the session's general path handles the datagram as it always
+has. Within its cover it computes what that path computes, with the same compiled pieces:
+the measurement (kinematics.body_to_euler_rates), r(t) (reference.command_at), the step
+(step.control_step_into), the score and trace row (flight_record's _sample_into), the
+setpoint's fields (signals.setpoint_fields), and packs the frame as common/codec.py's
+packer does (tests/test_fast_period.py: the same frames, trace and summary as the general
+path, flight against flight).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from quadmrac_offboard.common.jit import hot
+from quadmrac_offboard.common.kinematics import body_to_euler_rates
+from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
+from quadmrac_offboard.control.reference import N_R, command_at
+from quadmrac_offboard.control.step import control_step_into
+from quadmrac_offboard.offboard.flight_record import _sample_into
+from quadmrac_offboard.offboard.signals import OUT_ACTUATOR, setpoint_fields
+
+BAIL = -1  # not this path's datagram: nothing was changed
+
+STX_V2 = 0xFD
+HEADER_V2 = 10
+IFLAG_SIGNED = 0x01
+SIGNATURE_LEN = 13
+MAX_SPANS = 32  # frames per datagram (a 1400-byte datagram holds at most ~25 ATTITUDEs)
+FRAME_MAX = 64  # the longest setpoint frame (43-byte payload + header + CRC)
+
+ATTITUDE_ID, ATTITUDE_EXTRA = 30, 39
+LOCAL_POSITION_ID, LOCAL_POSITION_EXTRA = 32, 185
+ACTUATOR_ID, ACTUATOR_EXTRA = 139, 168  # SET_ACTUATOR_CONTROL_TARGET
+ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = 82, 49  # SET_ATTITUDE_TARGET
+
+# The float64 row of the session's scalars: read (the state before the datagram, the
+# limits) and written (what the datagram gave).
+(
+    F_VT,  # the vehicle's latest time (s)
+    F_T0,  # its time at the flight's t = 0 (NaN: not started)
+    F_T_PREV,  # its time at the last step (NaN: none)
+    F_LAST_HB_VT,  # its time when our last heartbeat went out
+    F_Z_UP,  # altitude and climb rate (z up) from LOCAL_POSITION_NED
+    F_VZ_UP,
+    F_ROW,  # the trace block's next row
+    F_DURATION,
+    F_DT_MIN,
+    F_DT_MAX,
+    F_SUP_AFTER,
+    F_HB_PERIOD,
+    F_TIME_JUMP,
+    F_TARGET_SYS,  # the vehicle's ids
+    F_TARGET_COMP,
+    F_SYSID,  # ours
+    F_COMPID,
+    F_SEQ,  # our next sequence number
+    F_KIND,  # signals.OUT_*
+    F_MASK,  # SET_ATTITUDE_TARGET's type_mask
+    # written
+    F_DT,  # the interval stepped over
+    F_T,  # the flight's time of the step
+    F_RX,  # frames decoded (ATTITUDE, LOCAL_POSITION_NED)
+    F_SKIPPED,  # frames not wanted
+    F_SPANS,  # frames in the datagram (their (start, end) in ``spans``)
+    F_ALT,  # 1: LOCAL_POSITION_NED gave the altitude
+    F_T_MS,  # the setpoint's time (ms)
+) = range(27)
+N_FS = 27
+
+
+@hot
+def _x25(buf: bytes | np.ndarray, a: int, b: int, crc: int) -> int:
+    """MAVLink's CRC (x25 / MCRF4XX) of buf[a:b], continuing from ``crc``."""
+    for i in range(a, b):
+        tmp = (buf[i] ^ crc) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return crc
+
+
+@hot
+def _x25_byte(crc: int, b: int) -> int:
+    tmp = (b ^ crc) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+
+
+@hot
+def _crc_ok(data: bytes, i: int, mlen: int, extra: int) -> bool:
+    crc = _x25_byte(_x25(data, i + 1, i + HEADER_V2 + mlen, 0xFFFF), extra)
+    end = i + HEADER_V2 + mlen
+    return crc == (data[end] | (data[end + 1] << 8))
+
+
+@hot
+def _payload(data: bytes, i: int, mlen: int, scratch: np.ndarray) -> None:
+    """A 28-byte payload into ``scratch``, zero-extended (MAVLink 2 trims trailing zeros)."""
+    for k in range(32):
+        scratch[k] = data[i + HEADER_V2 + k] if k < mlen else 0
+
+
+@hot
+def _put_uint(out: np.ndarray, at: int, v: int, n: int) -> None:
+    for k in range(n):
+        out[at + k] = (v >> (8 * k)) & 0xFF
+
+
+@hot
+def _pack_setpoint(
+    fs: np.ndarray, t_ms: int, fields: np.ndarray, scratch: np.ndarray, out: np.ndarray
+) -> int:
+    """The setpoint frame into ``out`` as codec.MavCodec packs it (wire order, trailing
+    zeros trimmed, our ids and sequence number, CRC with CRC_EXTRA); its length."""
+    kind = int(fs[F_KIND])
+    ts, tc = int(fs[F_TARGET_SYS]), int(fs[F_TARGET_COMP])
+    f32 = scratch.view(np.float32)
+    for k in range(8):
+        f32[k] = fields[k]  # float64 -> float32, rounded to nearest as struct's 'f'
+    p = HEADER_V2
+    if kind == OUT_ACTUATOR:
+        mid, extra = ACTUATOR_ID, ACTUATOR_EXTRA
+        _put_uint(out, p, t_ms * 1000, 8)  # time_usec
+        for k in range(32):
+            out[p + 8 + k] = scratch[k]
+        out[p + 40] = 0  # group_mlx
+        out[p + 41] = ts
+        out[p + 42] = tc
+        plen = 43
+    else:
+        mid, extra = ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA
+        _put_uint(out, p, t_ms, 4)  # time_boot_ms
+        for k in range(32):
+            out[p + 4 + k] = scratch[k]
+        out[p + 36] = ts
+        out[p + 37] = tc
+        out[p + 38] = int(fs[F_MASK])
+        plen = 39
+    while plen > 1 and out[p + plen - 1] == 0:
+        plen -= 1
+    out[0] = STX_V2
+    out[1] = plen
+    out[2] = 0
+    out[3] = 0
+    out[4] = int(fs[F_SEQ])
+    out[5] = int(fs[F_SYSID])
+    out[6] = int(fs[F_COMPID])
+    _put_uint(out, 7, mid, 3)
+    crc = _x25_byte(_x25(out, 1, p + plen, 0xFFFF), extra)
+    out[p + plen] = crc & 0xFF
+    out[p + plen + 1] = crc >> 8
+    return p + plen + 2
+
+
+@hot
+def fly_period(
+    data: bytes,
+    wanted: np.ndarray,
+    fs: np.ndarray,
+    cp: np.ndarray,
+    r4: np.ndarray,
+    axp: np.ndarray,
+    alt: np.ndarray,
+    state: np.ndarray,
+    meas: np.ndarray,
+    cmd: np.ndarray,
+    u: np.ndarray,
+    diag: np.ndarray,
+    metrics: np.ndarray,
+    theta_ideal: np.ndarray,
+    block: np.ndarray,
+    lim: np.ndarray,
+    fields: np.ndarray,
+    scratch: np.ndarray,
+    spans: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """One datagram of the flight: BAIL, or the length of the setpoint frame written to
+    ``out`` (0: no ATTITUDE in it, nothing to answer). See the module docstring."""
+    n = len(data)
+    i = 0
+    nspan = 0
+    rx = 0
+    skipped = 0
+    att = -1
+    z, vz = fs[F_Z_UP], fs[F_VZ_UP]
+    z_att, vz_att = z, vz
+    got_alt = 0
+    ts, tc = int(fs[F_TARGET_SYS]), int(fs[F_TARGET_COMP])
+    f32 = scratch.view(np.float32)
+    while i < n:
+        if data[i] != STX_V2 or i + HEADER_V2 > n or nspan == MAX_SPANS:
+            return BAIL  # MAVLink 1, junk, a truncated frame: the codec counts them
+        mlen = data[i + 1]
+        flags = data[i + 2]
+        end = i + HEADER_V2 + mlen + 2 + (SIGNATURE_LEN if flags & IFLAG_SIGNED else 0)
+        if end > n:
+            return BAIL
+        spans[2 * nspan] = i
+        spans[2 * nspan + 1] = end
+        nspan += 1
+        mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        if mid >= wanted.size or wanted[mid] == 0:
+            skipped += 1
+        elif flags != 0 or data[i + 5] != ts or data[i + 6] != tc:
+            return BAIL  # signed, or not the vehicle's: the general path decides
+        elif mid == ATTITUDE_ID:
+            if att >= 0 or not _crc_ok(data, i, mlen, ATTITUDE_EXTRA):
+                return BAIL
+            att = i
+            z_att, vz_att = z, vz  # the altitude as it is when ATTITUDE is handled
+            _payload(data, i, mlen, scratch)
+            rx += 1
+        elif mid == LOCAL_POSITION_ID:
+            if not _crc_ok(data, i, mlen, LOCAL_POSITION_EXTRA):
+                return BAIL
+            _payload(data, i, mlen, scratch[32:])
+            lz, lvz = np.float64(f32[8 + 3]), np.float64(f32[8 + 6])
+            if math.isfinite(lz) and math.isfinite(lvz):
+                z, vz = -lz, -lvz
+                got_alt = 1
+            rx += 1
+        else:
+            return BAIL  # a heartbeat, an ACK, a parameter...
+        i = end
+    if att >= 0:
+        w = scratch.view(np.uint32)
+        vt = float(w[0]) / 1000.0
+        old = fs[F_VT]
+        t0 = fs[F_T0]
+        t_prev = fs[F_T_PREV]
+        if not vt > old or (old > 0.0 and vt - old > fs[F_TIME_JUMP]):
+            return BAIL
+        if vt - fs[F_LAST_HB_VT] >= fs[F_HB_PERIOD] or math.isnan(t0) or math.isnan(t_prev):
+            return BAIL
+        t = vt - t0
+        if t >= fs[F_DURATION] - 1e-9:
+            return BAIL
+        dt = vt - t_prev
+        if dt < fs[F_DT_MIN]:
+            return BAIL
+        if fs[F_DT_MAX] < dt:  # min(dt, dt_max), as Python picks
+            dt = fs[F_DT_MAX]
+        # widened as struct's 'f' widens them (numba's float() keeps a float32 a float32)
+        phi, theta, psi = np.float64(f32[1]), np.float64(f32[2]), np.float64(f32[3])
+        p, q, r = np.float64(f32[4]), np.float64(f32[5]), np.float64(f32[6])
+        dphi, dth, dpsi = body_to_euler_rates(phi, theta, p, q, r)
+        fin = math.isfinite
+        if not (fin(phi) and fin(dphi) and fin(theta) and fin(dth) and fin(psi) and fin(dpsi)):
+            return BAIL
+        if not (fin(z_att) and fin(vz_att)) or state[S_INIT] == 0.0:
+            return BAIL
+        # from here on the datagram is this path's
+        meas[0], meas[1], meas[2], meas[3] = phi, dphi, theta, dth
+        meas[4], meas[5], meas[6], meas[7] = psi, dpsi, z_att, vz_att
+        command_at(cp, t, r4)
+        for c in range(N_R):
+            cmd[c] = r4[c]
+        cmd[C_FREEZE] = 0.0
+        control_step_into(axp, alt, state, meas, cmd, dt, u, diag)
+        past_sup = t >= fs[F_SUP_AFTER] - 1e-9
+        _sample_into(
+            metrics, theta_ideal, past_sup, block, int(fs[F_ROW]), t, vt, meas, r4, u, diag, 0.0
+        )
+        t_ms = int(np.rint(vt * 1000.0))  # Python's round(): half to even
+        setpoint_fields(int(fs[F_KIND]), u, meas, diag, lim, fields)
+        size = _pack_setpoint(fs, t_ms, fields, scratch, out)
+        fs[F_VT] = vt
+        fs[F_T_PREV] = vt
+        fs[F_DT] = dt
+        fs[F_T] = t
+        fs[F_T_MS] = t_ms
+    else:
+        size = 0
+    fs[F_Z_UP], fs[F_VZ_UP] = z, vz
+    fs[F_ALT] = got_alt
+    fs[F_RX] = rx
+    fs[F_SKIPPED] = skipped
+    fs[F_SPANS] = nspan
+    return size
