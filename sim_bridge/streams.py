@@ -72,6 +72,11 @@ class StreamSchedule:
         self.intervals: dict[int, int] = {}
         self.next_due: dict[int, int] = {}
         self._soonest = 0  # the earliest next_due of an active stream (cached)
+        # (msgid, interval) of the active streams in emission order, and the active ones
+        # outside it (never emitted, as before, but counted in _soonest): due() runs every
+        # physics step, and a pass over every known stream was a tenth of the vehicle's
+        self._active: list[tuple[int, int]] = []
+        self._unordered: list[int] = []
         for mid, hz in self.defaults.items():
             self.set_rate(mid, hz, 0)
 
@@ -86,6 +91,9 @@ class StreamSchedule:
         self._update_soonest()
 
     def _update_soonest(self) -> None:
+        order = (tm.HEARTBEAT, *tm.EMIT_ORDER)
+        self._active = [(m, self.intervals[m]) for m in order if self.intervals.get(m)]
+        self._unordered = [m for m in self.next_due if self.intervals.get(m) and m not in order]
         due = [d for m, d in self.next_due.items() if self.intervals.get(m)]
         self._soonest = min(due) if due else 1 << 62
 
@@ -102,12 +110,18 @@ class StreamSchedule:
         if steps < self._soonest:
             return []
         out = []
-        for mid in (tm.HEARTBEAT, *tm.EMIT_ORDER):
-            n = self.intervals.get(mid)
-            if n and self.next_due.get(mid, 0) <= steps:
+        nd = self.next_due
+        soonest = 1 << 62
+        for mid, n in self._active:
+            d = nd.get(mid, 0)
+            if d <= steps:
                 out.append(mid)
-                self.next_due[mid] = (steps // n + 1) * n
-        self._update_soonest()
+                d = nd[mid] = (steps // n + 1) * n
+            if d < soonest:
+                soonest = d
+        for mid in self._unordered:
+            soonest = min(soonest, nd[mid])
+        self._soonest = soonest
         return out
 
     def next_instant(self, steps: int) -> int | None:

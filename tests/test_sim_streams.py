@@ -331,3 +331,47 @@ def test_bad_stream_sides_are_one_line_naming_the_flag(tmp_path: Path) -> None:
         "127.0.0.1:0",
     )
     assert "leave --controller-side out" in err
+
+
+def test_schedule_emits_as_a_pass_over_every_stream_would() -> None:
+    """StreamSchedule.due keeps its active streams in a list; against the plain definition
+    (every known stream in emission order, due when its instant has come), with rates
+    changed, switched off and on at random instants."""
+    import random
+
+    from sim_bridge import telemetry as tm
+    from sim_bridge.streams import StreamSchedule
+
+    rng = random.Random(3)
+    mids = [tm.HEARTBEAT, *tm.EMIT_ORDER]
+    rates = {m: rng.choice([0.0, 1.0, 4.0, 50.0, 250.0, 1000.0]) for m in mids}
+    sched = StreamSchedule(rates, 0.001)
+    intervals: dict[int, int] = {}
+    next_due: dict[int, int] = {}
+
+    def ref_set(mid: int, hz: float, steps: int) -> None:
+        if hz <= 0:
+            intervals[mid] = 0
+            return
+        n = max(1, round(1.0 / (min(hz, 1000.0) * 0.001)))
+        intervals[mid] = n
+        next_due[mid] = (steps // n + 1) * n if mid in next_due else 0
+
+    for m, hz in rates.items():
+        ref_set(m, hz, 0)
+    emitted = 0
+    for step in range(20_000):
+        if rng.random() < 0.002:
+            m, hz = rng.choice(mids), rng.choice([0.0, 2.0, 100.0, 333.0])
+            sched.set_rate(m, hz, step)
+            ref_set(m, hz, step)
+        want = []
+        for m in mids:
+            n = intervals.get(m)
+            if n and next_due.get(m, 0) <= step:
+                want.append(m)
+                next_due[m] = (step // n + 1) * n
+        got = sched.due(step)
+        assert got == want, step
+        emitted += len(got)
+    assert emitted > 20_000  # the check saw streams, not silence
