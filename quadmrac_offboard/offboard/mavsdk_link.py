@@ -75,7 +75,7 @@ class MavsdkFlyApp(FlyApp):
     """FlyApp with MAVSDK underneath instead of our UDP endpoint and codec."""
 
     def __init__(self, cfg: ExperimentConfig, connect: LinkSpec | str, **kw: Any) -> None:
-        super().__init__(cfg, connect=connect, **kw)
+        super().__init__(cfg, connect=connect, fast=False, **kw)  # no datagrams of ours
         self.url = mavsdk_url(self.link)
         if cfg.offboard.output == "actuator":
             # Measured with mavsdk 4.1: 250 set_actuator_control calls in 1 s put one
