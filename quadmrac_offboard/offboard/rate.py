@@ -23,14 +23,16 @@ class RateMeter:
     def add(self, t: float) -> None:
         """One sample at vehicle time ``t`` (s); a time at or before the last is not an
         interval (a duplicate or a reordered sample)."""
-        if self.last is not None and t > self.last:
-            dt = t - self.last
+        last = self.last
+        if last is None:
+            self.first = self.last = t
+        elif t > last:
+            dt = t - last
             self._recent.append(dt)
-            self.dt_min = min(self.dt_min, dt)
-            self.dt_max = max(self.dt_max, dt)
-        if self.first is None:
-            self.first = t
-        if self.last is None or t > self.last:
+            if dt < self.dt_min:  # min() and max() without the calls (every period)
+                self.dt_min = dt
+            if dt > self.dt_max:
+                self.dt_max = dt
             self.last = t
         self.n += 1
 
