@@ -83,3 +83,31 @@ def test_held_tlog_writes_are_the_same_bytes(tmp_path: Path) -> None:
     b.close()
     assert (tmp_path / "a.tlog").read_bytes() == (tmp_path / "b.tlog").read_bytes()
     assert a.records == b.records == 4
+
+
+def test_a_trace_file_that_fails_stops_the_trace_not_the_flight() -> None:
+    """A block sink that raises OSError (a full disk) at a block's end: the record keeps
+    scoring, says why the trace stopped, and never writes past its block."""
+    import numpy as np
+
+    from quadmrac_offboard.control.layout import N_DIAG, N_MEAS
+    from quadmrac_offboard.offboard.flight_record import BLOCK, FlightRecord
+
+    class FullDisk:
+        path = "trace.csv"
+        blocks = 0
+
+        def append_block(self, rows: np.ndarray) -> None:
+            self.blocks += 1
+            raise OSError(28, "No space left on device")
+
+    rec = FlightRecord(np.zeros(3), {}, 0.0)
+    sink = FullDisk()
+    rec.sink, rec.keep = sink, False
+    meas, r4, u, diag = np.zeros(N_MEAS), np.zeros(4), np.zeros(4), np.zeros(N_DIAG)
+    for k in range(3 * BLOCK + 7):
+        rec.sample(k * 0.004, k * 0.004, meas, r4, u, diag, False)
+    assert rec.samples == 3 * BLOCK + 7
+    assert sink.blocks == 1 and rec.sink is None
+    assert rec.sink_error is not None and "No space left" in rec.sink_error
+    assert [e["kind"] for e in rec.events] == ["trace_error"]

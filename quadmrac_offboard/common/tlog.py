@@ -12,6 +12,8 @@ of simulated time in 16 s of wall time shows as 55 s; the wall time is in
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import struct
 import time
@@ -23,6 +25,7 @@ from typing import Any, BinaryIO
 from quadmrac_offboard.common.codec import split_frames
 
 _TS = struct.Struct(">Q")
+LOG = logging.getLogger(__name__)
 
 
 def wall_us() -> int:
@@ -88,10 +91,15 @@ class TlogWriter:
         self._buf = bytearray()  # records not yet handed to the OS
         self._flush_at = time.monotonic() + FLUSH_S
         self._held = False  # between hold() and release(): no flush
+        self._buffered = 0  # records in _buf
+        # A failed write (a full disk): the tlog stops there, the flight does not.
+        self.error: str | None = None
+        self.records_lost = 0
 
     def _wrote(self, n: int, ts: int) -> None:
         """``n`` records stamped up to ``ts`` are in the buffer."""
         self.records += n
+        self._buffered += n
         now = time.monotonic()
         self._last = (ts, now)
         if self._first is None:
@@ -101,11 +109,33 @@ class TlogWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Hand the waiting records to the OS (one ``write()``)."""
-        if self._buf and self._fh is not None:
-            self._fh.write(self._buf)
-            self._buf.clear()
+        """Hand the waiting records to the OS (one ``write()``, more if it writes part).
+        If the OS refuses them (a full disk, a lost mount), the tlog ends with a warning
+        and its ``error``: a program in flight must not stop over its log."""
+        buf = self._buf
+        if buf and self._fh is not None:
+            try:
+                done = 0
+                while done < len(buf):
+                    n = self._fh.write(buf if done == 0 else buf[done:])
+                    if not n:
+                        raise OSError("the file took no bytes")
+                    done += n
+            except OSError as exc:
+                self._fail(exc)
+            buf.clear()
+            self._buffered = 0
         self._flush_at = time.monotonic() + FLUSH_S
+
+    def _fail(self, exc: OSError) -> None:
+        self.error = f"{self.path}: {exc.strerror or exc}"
+        self.records_lost = self._buffered
+        self.records -= self._buffered
+        LOG.warning("tlog %s: no more records are written", self.error)
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            with contextlib.suppress(OSError):  # the file is given up on either way
+                fh.close()
 
     def write(self, data: bytes, t_us: int | None = None) -> None:
         if self._fh is None:
@@ -127,6 +157,8 @@ class TlogWriter:
             "stamp_span_s": (self._last[0] - first[0]) / 1e6,
             "wall_start_us": self._first_wall_us,
             "wall_s": self._last[1] - first[1],
+            "error": self.error,
+            "records_lost": self.records_lost,
         }
 
     def write_datagram(
@@ -188,7 +220,11 @@ class TlogWriter:
         self._held = False
         self.flush()
         if self._fh is not None:
-            os.fsync(self._fh.fileno())
+            try:
+                os.fsync(self._fh.fileno())
+            except OSError as exc:
+                self._fail(exc)
+                return
             self._fh.close()
             self._fh = None
 

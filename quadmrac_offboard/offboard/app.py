@@ -541,6 +541,8 @@ class FlyApp:
             e for e in s.events if e["kind"] in ("left_offboard", "link_lost", "vehicle")
         ]
         doc["tlogs"] = [self.tlog_path] if self.tlog_path else []
+        doc["tlog_error"] = self.tlog.error if self.tlog is not None else None
+        doc["trace_error"] = s.record.sink_error
         return doc
 
     def write_trace(self, path: str | Path) -> None:

@@ -81,6 +81,7 @@ class FlightRecord:
     _block: np.ndarray = field(default_factory=_new_block, init=False, repr=False)
     _n: int = field(default=0, init=False)  # rows of _block filled
     _sunk: int = field(default=0, init=False)  # rows of _block given to a block sink
+    sink_error: str | None = field(default=None, init=False)
 
     def event(self, t_s: float, kind: str, text: str) -> None:
         self.events.append({"t_s": round(t_s, 4), "kind": kind, "text": text})
@@ -100,6 +101,8 @@ class FlightRecord:
         has no value for are NaN)."""
         i = self._n
         block = self._block
+        if i >= len(block):  # the compiled row write does not check its bounds
+            raise IndexError(f"trace row {i} of a {len(block)}-row block")
         past_sup = t >= self.sup_after_s - 1e-9
         fz = 1.0 if frozen else 0.0
         _sample_into(
@@ -119,7 +122,10 @@ class FlightRecord:
         self._n = i + 1
         sink = self.sink
         if sink is not None and not hasattr(sink, "append_block"):
-            sink.append(self._block[i])
+            try:
+                sink.append(self._block[i])
+            except OSError as exc:
+                self._sink_failed(exc)
         if self._n == BLOCK:
             self._next_block()
 
@@ -137,8 +143,19 @@ class FlightRecord:
         """Give a block sink the rows it has not had yet."""
         sink = self.sink
         if sink is not None and self._n > self._sunk and hasattr(sink, "append_block"):
-            sink.append_block(self._block[self._sunk : self._n])
+            try:
+                sink.append_block(self._block[self._sunk : self._n])
+            except OSError as exc:
+                self._sink_failed(exc)
             self._sunk = self._n
+
+    def _sink_failed(self, exc: OSError) -> None:
+        """The trace's file refused rows (a full disk): the trace stops there, the flight
+        and its score do not (the rows kept in memory, if any, stay)."""
+        self.sink_error = f"{getattr(self.sink, 'path', 'trace')}: {exc.strerror or exc}"
+        self.sink = None
+        t = float(self._block[max(self._n - 1, 0), 0])  # the latest row's t_s
+        self.event(t, "trace_error", f"trace: {self.sink_error}; no more rows written")
 
     @property
     def trace(self) -> list[np.ndarray]:

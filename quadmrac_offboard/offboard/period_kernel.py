@@ -260,6 +260,9 @@ def fly_period(
             return BAIL
         if not (fin(z_att) and fin(vz_att)) or state[S_INIT] == 0.0:
             return BAIL
+        row = int(fs[F_ROW])
+        if row < 0 or row >= block.shape[0]:  # the row write below is not bounds-checked
+            return BAIL
         # from here on the datagram is this path's
         meas[0], meas[1], meas[2], meas[3] = phi, dphi, theta, dth
         meas[4], meas[5], meas[6], meas[7] = psi, dpsi, z_att, vz_att
@@ -269,9 +272,7 @@ def fly_period(
         cmd[C_FREEZE] = 0.0
         control_step_into(axp, alt, state, meas, cmd, dt, u, diag)
         past_sup = t >= fs[F_SUP_AFTER] - 1e-9
-        _sample_into(
-            metrics, theta_ideal, past_sup, block, int(fs[F_ROW]), t, vt, meas, r4, u, diag, 0.0
-        )
+        _sample_into(metrics, theta_ideal, past_sup, block, row, t, vt, meas, r4, u, diag, 0.0)
         t_ms = int(np.rint(vt * 1000.0))  # Python's round(): half to even
         setpoint_fields(int(fs[F_KIND]), u, meas, diag, lim, fields)
         size = _pack_setpoint(fs, t_ms, fields, scratch, out)

@@ -165,6 +165,7 @@ class FlightSession:
         self.pending: PendingCommand | None = None
         self.handover: HandOver | None = None
         self.vt = 0.0  # latest vehicle time (s)
+        self._time_jump: tuple[float, float] | None = None  # (from, by) of a leap ahead
         self.phase_t = 0.0
         self.prestream_from: float | None = None  # vehicle time the pre-stream began
         self.t0: float | None = None  # vehicle time of the flight's t = 0
@@ -778,10 +779,20 @@ class FlightSession:
         if vt + 1.0 < self.vt:
             self._event("time_reset", f"vehicle time jumped back {self.vt:.3f} -> {vt:.3f} s")
             self.t_prev = None
+            jump = self._time_jump
+            if jump is not None and abs(vt - jump[0]) <= TIME_JUMP_S:
+                # Back to the clock before the leap: the leap was one stray (or forged)
+                # sample. Its shift of the flight's time is undone, and our heartbeat
+                # is due by the clock the vehicle keeps, not by the stray one.
+                if self.t0 is not None:
+                    self.t0 -= jump[1]
+                self.last_hb_vt = min(self.last_hb_vt, jump[0])
+            self._time_jump = None
         elif self.vt > 0.0 and vt - self.vt > TIME_JUMP_S:
             # A clock leaping ahead (a stray or forged sample) must not end the flight:
             # the flight's time goes on from where it was.
             self._event("time_jump", f"vehicle time jumped ahead {self.vt:.3f} -> {vt:.3f} s")
+            self._time_jump = (self.vt, vt - self.vt)
             if self.t0 is not None:
                 self.t0 += vt - self.vt
             self.t_prev = None

@@ -158,7 +158,8 @@ def setpoint_fields(
     - rates: SET_ATTITUDE_TARGET's q (level), body rates, thrust: u's τ slots hold
       Euler-rate commands, turned into body rates (p, q, r) at the measured attitude,
       each within ±rate_limit (a NaN command counts as 0).
-    - attitude: q of the reference models' attitude (diag), zero rates, thrust.
+    - attitude: q of the reference models' attitude (diag; level if it is not finite),
+      zero rates, thrust.
     """
     if kind == OUT_ACTUATOR:
         out[0] = _clip(u[U_TX] / lim[L_TORQUE], -1.0, 1.0)
@@ -179,6 +180,8 @@ def setpoint_fields(
         out[6] = _clip(r, -lim[L_RATE + 2], lim[L_RATE + 2])
         return
     w, x, y, z = euler_to_quaternion(diag[D_XM0], diag[N_DA + D_XM0], diag[2 * N_DA + D_XM0])
+    if not (math.isfinite(w) and math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        w, x, y, z = 1.0, 0.0, 0.0, 0.0  # a reference state gone bad: level, not NaN
     out[0], out[1], out[2], out[3] = w, x, y, z
     out[4] = out[5] = out[6] = 0.0
 
