@@ -105,7 +105,11 @@ class TlogWriter:
         if self._first is None:
             self._first = self._last
             self._first_wall_us = wall_us()
-        if not self._held and (len(self._buf) >= FLUSH_BYTES or now >= self._flush_at):
+        if not self._held:
+            self._flush_if_due(now)
+
+    def _flush_if_due(self, now: float) -> None:
+        if len(self._buf) >= FLUSH_BYTES or now >= self._flush_at:
             self.flush()
 
     def flush(self) -> None:
@@ -213,8 +217,7 @@ class TlogWriter:
 
     def release(self) -> None:
         self._held = False
-        if len(self._buf) >= FLUSH_BYTES or time.monotonic() >= self._flush_at:
-            self.flush()
+        self._flush_if_due(time.monotonic())
 
     def close(self) -> None:
         self._held = False

@@ -9,18 +9,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from quadmrac_offboard.common.mav_crc import x25_byte, x25_span
+
 # Columns of a scanned record.
 SC_T_US, SC_START, SC_END, SC_MSGID, SC_SYSID, SC_COMPID, SC_VERSION = range(7)
 N_SC = 7
-
-
-@njit(cache=True)
-def _x25(data: np.ndarray, start: int, end: int, crc: int) -> int:
-    for k in range(start, end):
-        tmp = data[k] ^ (crc & 0xFF)
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
 
 
 @njit(cache=True)
@@ -34,7 +27,6 @@ def scan_records(
     signed_n = 0
     backwards = 0
     last_t = -1
-    tmp = np.zeros(1, dtype=np.uint8)
     while i < n:
         if i + 8 + 8 > n:
             return recs, signed_n, backwards, False
@@ -63,9 +55,7 @@ def scan_records(
             return recs, signed_n, backwards, False
         if end > n or msgid >= extra.shape[0] or extra[msgid] < 0:
             return recs, signed_n, backwards, False
-        crc = _x25(data, j + 1, j + hl + mlen, 0xFFFF)
-        tmp[0] = extra[msgid]
-        crc = _x25(tmp, 0, 1, crc)
+        crc = x25_byte(x25_span(data, j + 1, j + hl + mlen, 0xFFFF), extra[msgid])
         if crc != (data[j + hl + mlen] | (data[j + hl + mlen + 1] << 8)):
             return recs, signed_n, backwards, False
         if end < n and (data[end] == 0xFD or data[end] == 0xFE):

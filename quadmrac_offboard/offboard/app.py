@@ -39,13 +39,7 @@ from quadmrac_offboard.faults.runtime import FaultyEndpoint, endpoint_for
 from quadmrac_offboard.offboard import period_kernel as pk
 from quadmrac_offboard.offboard.fast_period import FastPeriod
 from quadmrac_offboard.offboard.latency import LatencyHistogram
-from quadmrac_offboard.offboard.session import (
-    HEARTBEAT_PERIOD_S,
-    TIME_JUMP_S,
-    WANTED_MSGIDS,
-    FlightSession,
-    Phase,
-)
+from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Phase
 from quadmrac_offboard.results import TraceWriter, write_trace_csv
 
 LOG = logging.getLogger(__name__)
@@ -110,7 +104,7 @@ class FlyApp:
         # The in-flight path (offboard/fast_period.py): steady flight in one compiled call
         # per datagram; off (``fast=False``) the general path takes every datagram, as it
         # does on a signed link (whose frames need their signatures checked).
-        self.fast = self._fast_period() if fast and signing is None else None
+        self.fast = FastPeriod(self.session) if fast and signing is None else None
         self.tlog_path = str(tlog) if tlog else None
         # With a fault profile, the link faults act on this socket (in-process injection).
         udp = self.link.kind in ("udpin", "udpout")
@@ -160,22 +154,6 @@ class FlyApp:
         self._said = 0  # session events already shown
         self._interrupted = False
 
-    def _fast_period(self) -> FastPeriod:
-        s = self.session
-        return FastPeriod(
-            s,
-            WANTED_MSGIDS,
-            {
-                pk.F_DURATION: s.duration_s,
-                pk.F_DT_MIN: self.cfg.offboard.dt_min_s,
-                pk.F_DT_MAX: self.cfg.offboard.dt_max_s,
-                pk.F_HB_PERIOD: HEARTBEAT_PERIOD_S,
-                pk.F_TIME_JUMP: TIME_JUMP_S,
-                pk.F_SYSID: self.cfg.offboard.sysid,
-                pk.F_COMPID: self.cfg.offboard.compid,
-            },
-        )
-
     def _fly_fast(self, data: bytes) -> bool:
         """A datagram of the steady flight through the in-flight path; False (nothing
         done) if it is not one the path covers. What _from_vehicle and _after_input do,
@@ -196,10 +174,7 @@ class FlyApp:
             frame = fast.out[:size].tobytes()
             codec.count_sent(frame)
             self.tx += 1
-            if self.vehicle_ep is not None:
-                self.vehicle_ep.send(frame, None)
-            else:
-                self.transport.send(frame, self.vehicle if self.vehicle != ("", 0) else None)
+            self._to_vehicle(frame)
             t_out = time.perf_counter()
             self.latencies.add(t_out - t_in)
             if self._fly_t0 is None:
@@ -221,13 +196,16 @@ class FlyApp:
     def _send(self, msgs: list[Any]) -> None:
         if not msgs or self.vehicle is None:
             return
-        if self.vehicle_ep is not None:  # the vehicle's own, connected socket
-            for m in msgs:
-                self.vehicle_ep.send(self._pack(m), None)
-            return
-        peer = self.vehicle if self.vehicle != ("", 0) else None
         for m in msgs:
-            self.transport.send(self._pack(m), peer)
+            self._to_vehicle(self._pack(m))
+
+    def _to_vehicle(self, raw: bytes) -> None:
+        """One packed frame to the vehicle: on its own, connected socket once it has one,
+        else to its address on the link's (a stream link has one other end)."""
+        if self.vehicle_ep is not None:
+            self.vehicle_ep.send(raw, None)
+        else:
+            self.transport.send(raw, self.vehicle if self.vehicle != ("", 0) else None)
 
     def _pack(self, m: Any) -> bytes:
         """One outgoing frame, logged and counted."""

@@ -12,28 +12,33 @@ frames on the wire, tlog records, trace, score and summary (tests/test_fast_peri
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from quadmrac_offboard.common.jit import entry_for
 from quadmrac_offboard.offboard import period_kernel as pk
+from quadmrac_offboard.offboard.session import (
+    HEARTBEAT_PERIOD_S,
+    TIME_JUMP_S,
+    WANTED_MSGIDS,
+    FlightSession,
+)
 from quadmrac_offboard.offboard.signals import N_LIMITS
-
-if TYPE_CHECKING:
-    from quadmrac_offboard.offboard.session import FlightSession
 
 
 class FastPeriod:
     """The kernel's arrays for one session; :meth:`run` per datagram."""
 
-    def __init__(self, session: FlightSession, wanted: frozenset[int], constants: dict[int, float]):
+    def __init__(self, session: FlightSession):
         self.s = session
-        self.fs = np.zeros(pk.N_FS)
-        for slot, v in constants.items():
-            self.fs[slot] = v
-        self.wanted = np.zeros(max(wanted) + 1, dtype=np.uint8)
-        self.wanted[list(wanted)] = 1
+        o = session.o
+        fs = self.fs = np.zeros(pk.N_FS)
+        fs[pk.F_DURATION] = session.duration_s
+        fs[pk.F_DT_MIN], fs[pk.F_DT_MAX] = o.dt_min_s, o.dt_max_s
+        fs[pk.F_HB_PERIOD], fs[pk.F_TIME_JUMP] = HEARTBEAT_PERIOD_S, TIME_JUMP_S
+        fs[pk.F_SYSID], fs[pk.F_COMPID] = o.sysid, o.compid
+        self.wanted = np.zeros(max(WANTED_MSGIDS) + 1, dtype=np.uint8)
+        self.wanted[list(WANTED_MSGIDS)] = 1
         self.scratch = np.zeros(64, dtype=np.uint8)
         self.out = np.zeros(pk.FRAME_MAX, dtype=np.uint8)
         self.spans = np.zeros(2 * pk.MAX_SPANS, dtype=np.int64)

@@ -21,9 +21,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
 
+from quadmrac_offboard.common.codec import HEADER_V2, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
+from quadmrac_offboard.common.mav_crc import x25_byte, x25_span
 from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
 from quadmrac_offboard.control.reference import N_R, command_at
 from quadmrac_offboard.control.step import control_step_into
@@ -32,17 +35,17 @@ from quadmrac_offboard.offboard.signals import OUT_ACTUATOR, setpoint_fields
 
 BAIL = -1  # not this path's datagram: nothing was changed
 
-STX_V2 = 0xFD
-HEADER_V2 = 10
-IFLAG_SIGNED = 0x01
-SIGNATURE_LEN = 13
 MAX_SPANS = 32  # frames per datagram (a 1400-byte datagram holds at most ~25 ATTITUDEs)
 FRAME_MAX = 64  # the longest setpoint frame (43-byte payload + header + CRC)
 
-ATTITUDE_ID, ATTITUDE_EXTRA = 30, 39
-LOCAL_POSITION_ID, LOCAL_POSITION_EXTRA = 32, 185
-ACTUATOR_ID, ACTUATOR_EXTRA = 139, 168  # SET_ACTUATOR_CONTROL_TARGET
-ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = 82, 49  # SET_ATTITUDE_TARGET
+_ATT = mavlink.MAVLink_attitude_message
+_LPN = mavlink.MAVLink_local_position_ned_message
+_ACT = mavlink.MAVLink_set_actuator_control_target_message
+_ATT_SP = mavlink.MAVLink_set_attitude_target_message
+ATTITUDE_ID, ATTITUDE_EXTRA = _ATT.id, _ATT.crc_extra
+LOCAL_POSITION_ID, LOCAL_POSITION_EXTRA = _LPN.id, _LPN.crc_extra
+ACTUATOR_ID, ACTUATOR_EXTRA = _ACT.id, _ACT.crc_extra
+ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = _ATT_SP.id, _ATT_SP.crc_extra
 
 # The float64 row of the session's scalars: read (the state before the datagram, the
 # limits) and written (what the datagram gave).
@@ -80,25 +83,8 @@ N_FS = 27
 
 
 @hot
-def _x25(buf: bytes | np.ndarray, a: int, b: int, crc: int) -> int:
-    """MAVLink's CRC (x25 / MCRF4XX) of buf[a:b], continuing from ``crc``."""
-    for i in range(a, b):
-        tmp = (buf[i] ^ crc) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        crc = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return crc
-
-
-@hot
-def _x25_byte(crc: int, b: int) -> int:
-    tmp = (b ^ crc) & 0xFF
-    tmp = (tmp ^ (tmp << 4)) & 0xFF
-    return ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-
-
-@hot
 def _crc_ok(data: bytes, i: int, mlen: int, extra: int) -> bool:
-    crc = _x25_byte(_x25(data, i + 1, i + HEADER_V2 + mlen, 0xFFFF), extra)
+    crc = x25_byte(x25_span(data, i + 1, i + HEADER_V2 + mlen, 0xFFFF), extra)
     end = i + HEADER_V2 + mlen
     return crc == (data[end] | (data[end + 1] << 8))
 
@@ -156,7 +142,7 @@ def _pack_setpoint(
     out[5] = int(fs[F_SYSID])
     out[6] = int(fs[F_COMPID])
     _put_uint(out, 7, mid, 3)
-    crc = _x25_byte(_x25(out, 1, p + plen, 0xFFFF), extra)
+    crc = x25_byte(x25_span(out, 1, p + plen, 0xFFFF), extra)
     out[p + plen] = crc & 0xFF
     out[p + plen + 1] = crc >> 8
     return p + plen + 2

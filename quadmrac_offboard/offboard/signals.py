@@ -198,8 +198,7 @@ def actuator_controls(
 
 
 def normalised_thrust(f_n: float, thrust_max: float) -> float:
-    v = f_n / thrust_max
-    return min(1.0, max(0.0, v)) if math.isfinite(v) else 0.0
+    return float(_clip(f_n / thrust_max, 0.0, 1.0))
 
 
 def body_rate_command(
