@@ -82,7 +82,11 @@ def _flight(seconds: float, profiler: cProfile.Profile | None, side: str) -> lis
     plant = PaperPlant(cfg)
     warm_up(plant)
     ap = Autopilot(cfg, plant)
-    vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+    import sim_bridge.server as server
+
+    # the vehicle's link codec as its server makes it (older copies: a plain codec)
+    make_codec = getattr(server, "vehicle_codec", None)
+    vc = make_codec(cfg) if make_codec else MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
     period = round(cfg.run.control_period_s / ap.dt)
     per_period: list[int] = []
     ctrl = side == "controller"

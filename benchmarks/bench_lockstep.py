@@ -66,6 +66,9 @@ def one_run(seconds: float, position: bool = False) -> float:
     vehicle = ("127.0.0.1", port)
     c = MavCodec(255, 190)
     sp = c.pack(c.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, HOVER] + [0] * 4))
+    climb = c.pack(
+        c.mav.set_actuator_control_target_encode(0, 0, 1, 1, [0, 0, 0, 1.05 * HOVER] + [0] * 4)
+    )
     if position:  # type_mask 0x09F8: position and yaw (MAVSDK's set_position_ned)
         sp = c.pack(
             c.mav.set_position_target_local_ned_encode(
@@ -102,6 +105,12 @@ def one_run(seconds: float, position: bool = False) -> float:
         ):
             sock.sendto(c.pack(cmd), vehicle)
             exchange(sp)
+        if not position:
+            # 1 s at 5 % over hover, then hover: a slow climb. At hover from the ground it
+            # never took off, and PX4's COM_DISARM_PRFLT disarmed it 10 s later, so the
+            # measurement was mostly of a disarmed vehicle (before 2026-12-24).
+            for _ in range(250):
+                exchange(climb)
         n = round(seconds / 0.004)
         t0_ms = exchange(sp)
         t = time.perf_counter()

@@ -56,6 +56,8 @@ from sim_bridge.vehicle_params import make_table
 from sim_bridge.vehicle_report import Reports
 
 M = mavlink
+# the setpoint the in-flight path takes (fly_steady counts it as handle() would)
+STEADY_SETPOINT_NAME = M.MAVLink_set_actuator_control_target_message.msgname
 MODE_NAMES = modes.MODE_NAMES
 ACCEPTED = M.MAV_RESULT_ACCEPTED
 TEMPORARILY_REJECTED = M.MAV_RESULT_TEMPORARILY_REJECTED
@@ -118,6 +120,7 @@ class Autopilot:
         self.truth_log: list[tuple[float, ...]] | None = None
         self.rejects: Counter[str] = Counter()
         self.handled: Counter[str] = Counter()
+        self._handlers: dict[int, tuple[str, Callable[[Frame], None] | None]] = {}
         self.events: list[FlightEvent] = []
         self.armed = False
         self.mode: Mode = modes.BOOT_MODE
@@ -308,6 +311,52 @@ class Autopilot:
             self._emit_due()
         return ok
 
+    def steady_flight(self, n: int) -> bool:
+        """Whether an actuator setpoint now would advance the next ``n`` steps as
+        :meth:`fly_steady` does (the vehicle's in-flight path, sim_bridge/steady_period.py):
+        armed in OFFBOARD on actuator setpoints, the last one from an earlier instant; no
+        fault profile, injected failure, navigation, mission upload or parameter
+        broadcast pending; no stream due within the stretch. What advance()
+        and _emit_due() would do beyond that is then none of their branches."""
+        inj = self.injected
+        sp = self.offboard_sp
+        if not self.armed or self.terminated or self.mode != modes.OFFBOARD_MODE:
+            return False
+        if sp.kind != SP_ACTUATOR or sp.t_s == self.now:
+            return False
+        if self.faults is not None or inj.faults_engine is not None:
+            return False
+        if inj.estimator_off or inj.gps_off or inj.mavlink_off:
+            return False
+        if self._params_untransmitted:
+            return False
+        if self.navigation.navigating() or self.missions.upload is not None:
+            return False
+        steps = self.steps
+        return all(s.quiet_within(steps, steps + n) for s in self.links)
+
+    def fly_steady(self, values: np.ndarray, n: int) -> list[list[int]]:
+        """The accepted actuator setpoint ``values`` handled, then ``n`` steps advanced,
+        under :meth:`steady_flight`: the calls handle() and advance() make in that case,
+        in their order. The streams due at the end are returned per link, not built (the
+        caller packs them, or queues them with :meth:`queue_streams`)."""
+        self.handled[STEADY_SETPOINT_NAME] += 1
+        self._setpoint(SP_ACTUATOR, values)
+        self._last_kind = SP_ACTUATOR
+        if not self.plant.step(SP_ACTUATOR, self.offboard_sp.values, n):
+            self._crash()
+        self.steps += n
+        h = n * self.dt
+        self._battery(h)
+        self._supervise(h)
+        return [s.due(self.steps) for s in self.links]
+
+    def queue_streams(self, link: int, mids: list[int]) -> None:
+        """The messages of streams ``mids`` for this instant, queued on ``link``."""
+        box = self._box(link)
+        for mid in mids:
+            box.append(self.make_message(mid))
+
     def flight_t(self) -> float:
         """Seconds since arming (-1 while disarmed): the clock of sensor and plant faults."""
         return self.now - self.armed_at_s if self.armed else -1.0
@@ -416,15 +465,19 @@ class Autopilot:
     def battery_va(self) -> tuple[float, float]:
         """A 4S LiPo: open-circuit voltage falling with use, sag with current."""
         frac = self.battery_remaining() / 100.0
-        current = 0.5 + 0.6 * self.plant.thrust_n() ** 1.5 / 10.0 if self.armed else 0.5
+        current = self.battery_current()
         v_cell = 3.5 + 0.7 * frac - 0.002 * current
         return v_cell * self.v.battery_cells, current
+
+    def battery_current(self) -> float:
+        """A: 0.5 idle, rising with thrust^1.5 in flight."""
+        return 0.5 + 0.6 * self.plant.thrust_n() ** 1.5 / 10.0 if self.armed else 0.5
 
     def battery_remaining(self) -> int:
         return max(0, round(100.0 * (1.0 - self.used_mah / self.v.battery_capacity_mah)))
 
     def _battery(self, h: float) -> None:
-        self.used_mah += self.battery_va()[1] * h / 3.6
+        self.used_mah += self.battery_current() * h / 3.6
 
     # ------------------------------------------------------------------ supervision
     def _supervise(self, h: float) -> None:
@@ -440,13 +493,15 @@ class Autopilot:
                 if not self.landed and self.landed_for_s >= 0.5:
                     self.landed = True
                     self._event("landed", "Landing detected")
-            t_arm = self.now - self.armed_at_s
-            dl = self.params.value("COM_DISARM_LAND")
-            if self.landed and self.took_off and dl >= 0 and self.landed_for_s >= dl + 0.5:
-                self._disarm("Disarmed by landing")
-            pf = self.params.value("COM_DISARM_PRFLT")
-            if self.armed and not self.took_off and pf > 0 and t_arm >= pf:
-                self._disarm("Disarmed: no takeoff")
+            # (each parameter read only where its rule can act: this runs every advance)
+            if self.landed and self.took_off:
+                dl = self.params.value("COM_DISARM_LAND")
+                if dl >= 0 and self.landed_for_s >= dl + 0.5:
+                    self._disarm("Disarmed by landing")
+            if self.armed and not self.took_off:
+                pf = self.params.value("COM_DISARM_PRFLT")
+                if pf > 0 and self.now - self.armed_at_s >= pf:
+                    self._disarm("Disarmed: no takeoff")
         # PX4's failsafes act while armed only; disarmed, OFFBOARD simply waits.
         if self.armed and self.mode == modes.OFFBOARD_MODE and not self.offboard_signal():
             self._offboard_lost()
@@ -577,10 +632,10 @@ class Autopilot:
     # ------------------------------------------------------------------ input
     def handle(self, f: Frame, link: int = LINK_ONBOARD) -> None:
         """Act on one decoded frame from a client, received on ``link``."""
-        name = f.msg.get_type()
-        h = getattr(self, "_on_" + name.lower(), None)
-        if h is None:  # the mission protocol's messages
-            h = getattr(self.navigation, "on_" + name.lower(), None)
+        entry = self._handlers.get(f.msgid)
+        if entry is None:
+            entry = self._handlers[f.msgid] = self._handler_of(f.msg.get_type())
+        name, h = entry
         if h is None:
             self.rejects[f"unhandled {name}"] += 1
             return
@@ -592,6 +647,13 @@ class Autopilot:
             self.rejects[f"error handling {name}: {type(exc).__name__}"] += 1
         finally:
             self._rx_link = LINK_ONBOARD
+
+    def _handler_of(self, name: str) -> tuple[str, Callable[[Frame], None] | None]:
+        """(message name, its handler or None), looked up once per message id."""
+        h = getattr(self, "_on_" + name.lower(), None)
+        if h is None:  # the mission protocol's messages
+            h = getattr(self.navigation, "on_" + name.lower(), None)
+        return name, h
 
     def _for_us(self, f: Frame, ts: int, tc: int | None) -> bool:
         if ts not in (0, self.sysid) or (tc is not None and tc not in (0, self.compid)):

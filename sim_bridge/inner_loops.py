@@ -111,6 +111,16 @@ def inner_u(
 
 
 @njit(cache=True)
+def load_setpoint(dst: np.ndarray, src: np.ndarray) -> None:
+    """``src`` into the N_SP slots of ``dst``, the rest zero (a setpoint of any kind)."""
+    m = min(len(src), len(dst))
+    for i in range(m):
+        dst[i] = src[i]
+    for i in range(m, len(dst)):
+        dst[i] = 0.0
+
+
+@njit(cache=True)
 def fly(
     kind: int,
     sp: np.ndarray,

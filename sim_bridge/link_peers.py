@@ -62,7 +62,7 @@ class LinkPeers:
         if not frames:
             return False
         if addr == self.partner:
-            self.partner_heard = now
+            self.heard_partner(now)
             return False
         if self.partner is None or now - self.partner_heard > PARTNER_EXPIRY_S:
             self.partner, self.partner_heard = addr, now
@@ -85,13 +85,19 @@ class LinkPeers:
                     peer.asked = True
         return False
 
+    def heard_partner(self, now: float) -> None:
+        """Valid frames from the partner (it stays the partner)."""
+        self.partner_heard = now
+
     # ------------------------------------------------------------------ output
     def targets(self, now: float) -> list[Addr]:
         """Where telemetry goes: the partner (the remote before one is heard) and the
         subscribers."""
+        head = self.partner if self.partner is not None else self.remote
+        if not self._peers:  # nobody else (each datagram asks): nothing to expire or list
+            return [] if head is None else [head]
         self._expire(now)
         out: list[Addr] = []
-        head = self.partner if self.partner is not None else self.remote
         if head is not None:
             out.append(head)
         subs = [

@@ -46,7 +46,7 @@ class Rejected(Exception):
 
 
 def _finite(*vals: float) -> bool:
-    return all(math.isfinite(v) for v in vals)
+    return all(map(math.isfinite, vals))
 
 
 def actuator_target(m: Any, v: VehicleConfig) -> tuple[int, np.ndarray]:
@@ -54,13 +54,15 @@ def actuator_target(m: Any, v: VehicleConfig) -> tuple[int, np.ndarray]:
     ``torque_max``, thrust in [0, 1] of ``thrust_max_n``."""
     if m.group_mlx != 0:
         raise Rejected("actuator group other than 0")
-    c = [float(x) for x in m.controls[:4]]
-    if not _finite(*c):
+    c = m.controls  # (the four channels named: this runs for every setpoint at 250 Hz)
+    roll, pitch, yaw, thrust = float(c[0]), float(c[1]), float(c[2]), float(c[3])
+    if not _finite(roll, pitch, yaw, thrust):
         raise Rejected("non-finite setpoint")
-    if any(abs(x) > 1.0 + 1e-6 for x in c[:3]) or not -1e-6 <= c[3] <= 1.0 + 1e-6:
+    lim = 1.0 + 1e-6
+    if abs(roll) > lim or abs(pitch) > lim or abs(yaw) > lim or not -1e-6 <= thrust <= lim:
         raise Rejected("actuator setpoint out of range")
     t = v.torque_max
-    return SP_ACTUATOR, np.array([c[3] * v.thrust_max_n, c[0] * t[0], c[1] * t[1], c[2] * t[2]])
+    return SP_ACTUATOR, np.array((thrust * v.thrust_max_n, roll * t[0], pitch * t[1], yaw * t[2]))
 
 
 def attitude_target(f: Frame, v: VehicleConfig, last_thrust_n: float) -> tuple[int, np.ndarray]:

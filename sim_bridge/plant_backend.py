@@ -7,11 +7,13 @@ test in tests/test_plant_backends.py holds both to it.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 from quadmrac_offboard.common.config import ExperimentConfig, InitialConfig, PlantConfig
+from quadmrac_offboard.common.jit import entry_for
 from sim_bridge import rng as rng_mod
 from sim_bridge.disturbances import N_DR, measure, noise_model
 from sim_bridge.dynamics import (
@@ -47,6 +49,7 @@ from sim_bridge.inner_loops import (
     N_IS,
     N_SP,
     fly,
+    load_setpoint,
 )
 from sim_bridge.position_control import N_PC, N_PS
 from sim_bridge.stepping import draws_at
@@ -221,6 +224,7 @@ class PaperPlant:
         self.ps = np.zeros(N_PS)
         self.att = np.zeros(4)
         self.pos_every = steps_of(cfg.vehicle.position_period_s, self.dt)
+        self._fly: Callable[..., int] | None = None
         self.reset(PREFLIGHT_STREAM)
 
     def reset(self, stream: int) -> None:
@@ -242,11 +246,8 @@ class PaperPlant:
     def horizontal(self) -> np.ndarray:
         return self.hx[:4].copy()
 
-    def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
-        self._sp[:] = 0.0
-        m = min(len(sp), N_SP)
-        self._sp[:m] = sp[:m]
-        k = fly(
+    def _fly_args(self, kind: int, n: int) -> tuple[object, ...]:
+        return (
             kind,
             self._sp,
             self.il,
@@ -271,9 +272,18 @@ class PaperPlant:
             self.pos_every,
             self.att,
         )
+
+    def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
+        load_setpoint(self._sp, np.asarray(sp, dtype=np.float64))
+        if self._fly is None:
+            # the compiled entry point: these arguments keep their types (every array the
+            # plant's own, assigned in __init__ and reset with the same dtypes), so the
+            # dispatcher's matching of 23 argument types is skipped (common/jit.py)
+            self._fly = entry_for(fly, self._fly_args(1, 1))
+        k = self._fly(*self._fly_args(int(kind), int(n)))
         if k < 0:
             return False
-        self.k = k
+        self.k = int(k)
         return True
 
     def truth(self) -> np.ndarray:

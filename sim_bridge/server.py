@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadmrac_offboard.common.codec import MavCodec, Signing
+from quadmrac_offboard.common.codec import LIGHT_SETPOINTS, MavCodec, Signing
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.fault_profile import FaultProfile
 from quadmrac_offboard.common.source_gate import SourceGate
@@ -40,6 +40,7 @@ from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
 from sim_bridge.link_peers import LinkPeers
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
+from sim_bridge.steady_period import STEADY_STREAMS, SteadyPeriod
 from sim_bridge.vehicle_faults import VehicleFaults
 
 # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
@@ -83,6 +84,20 @@ def batch_frames(raws: list[bytes]) -> list[tuple[bytes, list[bytes]]]:
     if batch:
         out.append((bytes(batch), frames))
     return out
+
+
+def vehicle_codec(
+    cfg: ExperimentConfig, signing: Signing | None = None, require_signed: bool = False
+) -> MavCodec:
+    """One link's codec of the vehicle: the setpoints decode light, to their fields only
+    (common/codec.py), as the controller's telemetry does."""
+    return MavCodec(
+        cfg.vehicle.sysid,
+        cfg.vehicle.compid,
+        signing=signing,
+        require_signed=require_signed,
+        light=LIGHT_SETPOINTS,
+    )
 
 
 DEFAULT_CONFIG = "px4.toml"  # `quadmrac sim`'s vehicle: PX4's defaults, no sensor noise
@@ -137,6 +152,7 @@ class SimServer:
         faults: FaultProfile | None = None,
         gcs: Addr | None = None,
         gcs_bind: Addr = GCS_BIND,
+        steady: bool = True,
     ) -> None:
         """``gcs``: where the ground-station link sends first (PX4 SITL: 127.0.0.1:14550,
         where QGroundControl listens), None for no GCS link; it binds ``gcs_bind`` (PX4:
@@ -152,13 +168,9 @@ class SimServer:
         )
         self.fault_profile = faults.name if faults is not None else None
         self.ap = Autopilot(cfg, self.plant, self.vehicle_faults, gcs_link=gcs is not None)
-        self.codec = MavCodec(
-            cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
-        )
+        self.codec = vehicle_codec(cfg, signing, require_signed)
         # The GCS link is a second mavlink instance: its own sequence numbers and peers.
-        self.gcs_codec = MavCodec(
-            cfg.vehicle.sysid, cfg.vehicle.compid, signing=signing, require_signed=require_signed
-        )
+        self.gcs_codec = vehicle_codec(cfg, signing, require_signed)
         self.bind = bind
         self.remote = remote
         self.gcs = gcs
@@ -184,6 +196,18 @@ class SimServer:
         self.period_steps = steps_of(cfg.run.control_period_s, self.plant.dt)
         self.tick_steps = steps_of(tick_s, self.plant.dt)
         self.endpoint = UdpEndpoint()
+        # The in-flight path (sim_bridge/steady_period.py): a steady lockstep flight on
+        # actuator setpoints through two compiled calls per period; off (``steady=False``)
+        # the general path takes every datagram, as it does on a signed link (whose
+        # frames need their signatures checked) and with another plant than the paper's.
+        self.steady = (
+            SteadyPeriod(cfg.vehicle.sysid, cfg.vehicle.compid, self.plant)
+            if steady
+            and clock == "lockstep"
+            and signing is None
+            and isinstance(self.plant, PaperPlant)
+            else None
+        )
         self.stats = ServerStats()
         self._running = False  # run() is serving (a partner socket can be opened)
         self.heard_client = False
@@ -235,6 +259,8 @@ class SimServer:
         self.partner_ep = ep
 
     def _receive(self, data: bytes, addr: Addr, link: int) -> None:
+        if self.steady is not None and link == LINK_ONBOARD and self._receive_steady(data, addr):
+            return
         now = time.monotonic()
         self.stats.rx_datagrams += 1
         # The tlog is the offboard link's (a tlog is one link's traffic, as a ground station
@@ -283,6 +309,60 @@ class SimServer:
                 stepped = True
         if not stepped:
             self.flush()
+
+    def _receive_steady(self, data: bytes, addr: Addr) -> bool:
+        """The in-flight path (sim_bridge/steady_period.py): the partner's actuator
+        setpoint in steady lockstep flight handled, the period advanced and its telemetry
+        sent, as _receive, Autopilot.handle, _advance and flush do it in that case, with
+        the setpoint decoded and the telemetry packed by compiled calls. False (nothing
+        done) for anything else, which the general path then takes."""
+        ap = self.ap
+        assert self.steady is not None
+        if (
+            addr != self.onboard_peers.partner
+            or not self.heard_client
+            or self._direct
+            or ap.outbox
+            or ap.gcs_outbox
+            or self._finished()
+            or not ap.steady_flight(self.period_steps)
+        ):
+            return False
+        values = self.steady.accept(data, ap.v)
+        if values is None:
+            return False
+        self.steady.taken += 1
+        now = time.monotonic()
+        self.stats.rx_datagrams += 1
+        if self.tlog is not None:
+            self.tlog.write(data)  # one frame: its record, as write_datagram gives it
+        self.codec.count_decoded(1, 0)
+        if len(self.stats.peers) < MAX_PEERS_LISTED:
+            self.stats.peers.add(addr)
+        self.onboard_peers.heard_partner(now)
+        self.stats.rx_frames += 1
+        self._last_setpoint_wall = time.monotonic()
+        due = ap.fly_steady(values, self.period_steps)
+        self.stats.advances += 1
+        self._last_advance = time.monotonic()
+        frames = None
+        if due[LINK_ONBOARD] == STEADY_STREAMS and not ap.outbox:
+            frames = self.steady.pack(ap.t_ms(), self.codec.seq)
+        if frames is None:
+            ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
+        for link in range(1, len(due)):
+            ap.queue_streams(link, due[link])
+        if frames is not None:
+            ap.reports.note_truth()  # as make_message(ATTITUDE) does
+            for f in frames:
+                self.codec.count_sent(f)
+            self.stats.tx_frames += len(frames)
+            self._send_batches([(LINK_ONBOARD, None, b"".join(frames), list(frames))])
+        if ap.outbox or ap.gcs_outbox:
+            self.flush()
+        if self._finished():
+            self._done.set()
+        return True
 
     def flush(self) -> None:
         """Pack everything the autopilot queued and send it to every partner, several frames
@@ -553,6 +633,8 @@ class SimServer:
                 },
             },
             "clamped": dict(self.codec.clamped + self.gcs_codec.clamped),
+            # datagrams the in-flight path took (None: the path is off)
+            "in_flight_path": None if self.steady is None else self.steady.taken,
         }
 
     @staticmethod

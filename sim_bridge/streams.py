@@ -124,6 +124,11 @@ class StreamSchedule:
         self._soonest = soonest
         return out
 
+    def quiet_within(self, steps: int, end: int) -> bool:
+        """Whether no stream is due after ``steps`` and before ``end`` (an advance to
+        ``end`` is one stretch; streams due at ``end`` itself are emitted there)."""
+        return steps < self._soonest and self._soonest >= end
+
     def next_instant(self, steps: int) -> int | None:
         """The next step at which any stream is due (after ``steps``)."""
         if self._soonest > steps:

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 from pymavlink.dialects.v20 import common as mavlink
 
+from quadmrac_offboard.common.codec import light_class
 from quadmrac_offboard.common.kinematics import euler_to_body_rates, euler_to_quaternion
 
 M = mavlink
@@ -85,21 +88,42 @@ def body_rates(m: np.ndarray) -> tuple[float, float, float]:
     return (float(r[0]), float(r[1]), float(r[2]))
 
 
-def attitude(mav: Any, t_ms: int, m: np.ndarray) -> Any:
-    p, q, r = body_rates(m)
-    return mav.attitude_encode(t_ms, m[0], m[2], wrap_pi(float(m[4])), p, q, r)
+# (roll, pitch, yaw wrapped to [-π, π), p, q, r, w, x, y, z): what the attitude streams
+# carry, from one measurement (the slots of attitude_fields' tuple).
+AF_ROLL, AF_PITCH, AF_YAW, AF_P, AF_Q, AF_R, AF_QW, AF_QX, AF_QY, AF_QZ = range(10)
 
 
-def attitude_quaternion(mav: Any, t_ms: int, m: np.ndarray) -> Any:
-    p, q, r = body_rates(m)
-    w, x, y, z = euler_to_quaternion(float(m[0]), float(m[2]), float(m[4]))
-    return mav.attitude_quaternion_encode(t_ms, w, x, y, z, p, q, r, [0.0, 0.0, 0.0, 0.0])
+@njit(cache=True)
+def attitude_fields(m: np.ndarray) -> tuple:  # type: ignore[type-arg]
+    """The attitude streams' values of measurement ``m``, computed once per instant in one
+    call (the same arithmetic as wrap_pi, body_rates and euler_to_quaternion)."""
+    p, q, r = euler_to_body_rates(m[0], m[2], m[1], m[3], m[5])
+    w, x, y, z = euler_to_quaternion(m[0], m[2], m[4])
+    yaw = (m[4] + math.pi) % (2.0 * math.pi) - math.pi
+    return (m[0], m[2], yaw, p, q, r, w, x, y, z)
 
 
-def local_position(mav: Any, t_ms: int, m: np.ndarray, h: np.ndarray) -> Any:
-    return mav.local_position_ned_encode(
-        t_ms, float(h[0]), float(h[1]), -float(m[6]), float(h[2]), float(h[3]), -float(m[7])
+# The per-period streams are light messages (common/codec.py): named tuples of their
+# wire-order fields, packed without a pymavlink object (four of a period's frames).
+_ATTITUDE = light_class(ATTITUDE)
+_ATTITUDE_QUATERNION = light_class(ATTITUDE_QUATERNION)
+_LOCAL_POSITION_NED = light_class(LOCAL_POSITION_NED)
+_HIGHRES_IMU = light_class(HIGHRES_IMU)
+
+
+def attitude(t_ms: int, d: tuple[float, ...]) -> Any:
+    """ATTITUDE from attitude_fields' values ``d``."""
+    return _ATTITUDE(t_ms, d[0], d[1], d[2], d[3], d[4], d[5])
+
+
+def attitude_quaternion(t_ms: int, d: tuple[float, ...]) -> Any:
+    return _ATTITUDE_QUATERNION(
+        t_ms, d[6], d[7], d[8], d[9], d[3], d[4], d[5], [0.0, 0.0, 0.0, 0.0]
     )
+
+
+def local_position(t_ms: int, m: Sequence[float], h: Sequence[float]) -> Any:
+    return _LOCAL_POSITION_NED(t_ms, h[0], h[1], -m[6], h[2], h[3], -m[7])
 
 
 def _int32(v: float) -> int:
@@ -250,16 +274,21 @@ def altitude_msg(mav: Any, t_us: int, m: np.ndarray, home_alt: float) -> Any:
 
 
 def highres_imu(
-    mav: Any, t_us: int, m: np.ndarray, thrust_n: float, mass: float, home_alt: float = 0.0
+    t_us: int,
+    d: tuple[float, ...],
+    z_up: float,
+    thrust_n: float,
+    mass: float,
+    home_alt: float = 0.0,
 ) -> Any:
-    p, q, r = body_rates(m)
+    """HIGHRES_IMU from attitude_fields' values ``d`` and the altitude ``z_up``."""
     az = -thrust_n / mass  # specific force along body z (NED): what an accelerometer reads
-    alt = home_alt + float(m[6])  # AMSL, as a barometer sees it
+    alt = home_alt + z_up  # AMSL, as a barometer sees it
     # The ISA troposphere's pressure (hPa), no lower than zero: the formula's base turns
     # negative at 44.3 km, where a real number to a fractional power is complex.
     press = 1013.25 * max(0.0, 1 - 2.25577e-5 * alt) ** 5.25588
-    return mav.highres_imu_encode(
-        t_us, 0.0, 0.0, az, p, q, r, 0.21, 0.0, 0.42, press, 0.0, alt, 25.0, 0x1FFF, 0
+    return _HIGHRES_IMU(
+        t_us, 0.0, 0.0, az, d[3], d[4], d[5], 0.21, 0.0, 0.42, press, 0.0, alt, 25.0, 0x1FFF, 0
     )
 
 

@@ -27,12 +27,15 @@ class Reports:
     def __init__(self, ap: Autopilot) -> None:
         self.ap = ap
         self._cache_step = -1
+        self._truth_step = -1  # the instant whose true state was logged last
         self._cache: dict[int, Any] = {}
+        self._att: tuple[float, ...] | None = None
 
     def invalidate(self) -> None:
         """The state changed within the instant (an arming restarted the plant): build
         afresh."""
         self._cache_step = -1
+        self._truth_step = -1
 
     def _state(self) -> tuple[np.ndarray, np.ndarray]:
         """This instant's estimate: measurement and horizontal state, computed once."""
@@ -41,7 +44,14 @@ class Reports:
             self._cache = {}
             self._meas = self.ap.measurement()
             self._h = self.ap.horizontal()
+            self._att = None
         return self._meas, self._h
+
+    def _attitude(self) -> tuple[float, ...]:
+        """The attitude streams' values this instant (tm.attitude_fields), computed once."""
+        if self._att is None:
+            self._att = tm.attitude_fields(self._meas)
+        return self._att
 
     def make_message(self, mid: int) -> Any:
         """One telemetry message of id ``mid`` for the present instant (built once per
@@ -52,6 +62,14 @@ class Reports:
             msg = self._build(mid)
             self._cache[mid] = msg
         return msg
+
+    def note_truth(self) -> None:
+        """The plant's true state beside this instant's ATTITUDE, in flight (``sim
+        --truth``: what the estimate is compared with); once per instant, however many
+        links send it and whoever builds it (the in-flight path packs its own)."""
+        if self.ap.truth_log is not None and self.ap.armed and self._truth_step != self.ap.steps:
+            self._truth_step = self.ap.steps
+            self.ap.truth_log.append((self.ap.t_ms(), *self.ap.plant.truth().tolist()))
 
     def _build(self, mid: int) -> Any:
         if mid == tm.HEARTBEAT:
@@ -85,13 +103,12 @@ class Reports:
         meas, h = self._state()
         home_alt = self.ap.v.home_alt_m
         if mid == tm.ATTITUDE:
-            if self.ap.truth_log is not None and self.ap.armed:
-                self.ap.truth_log.append((self.ap.t_ms(), *self.ap.plant.truth()))
-            return tm.attitude(self.ap.mav, self.ap.t_ms(), meas)
-        if mid == tm.ATTITUDE_QUATERNION:
-            return tm.attitude_quaternion(self.ap.mav, self.ap.t_ms(), meas)
+            self.note_truth()
+            return tm.attitude(self.ap.t_ms(), self._attitude())
         if mid == tm.LOCAL_POSITION_NED:
-            return tm.local_position(self.ap.mav, self.ap.t_ms(), meas, h)
+            return tm.local_position(self.ap.t_ms(), meas.tolist(), h.tolist())
+        if mid == tm.ATTITUDE_QUATERNION:
+            return tm.attitude_quaternion(self.ap.t_ms(), self._attitude())
         if mid == tm.GLOBAL_POSITION_INT:
             return tm.global_position(
                 self.ap.mav, self.ap.t_ms(), meas, h, self.ap.latlon(h), home_alt
@@ -100,9 +117,9 @@ class Reports:
             return tm.altitude_msg(self.ap.mav, self.ap.t_us(), meas, home_alt)
         if mid == tm.HIGHRES_IMU:
             return tm.highres_imu(
-                self.ap.mav,
                 self.ap.t_us(),
-                meas,
+                self._attitude(),
+                float(meas[6]),
                 self.ap.plant.thrust_n(),
                 self.ap.params.value("SIM_MASS"),  # the plant's mass as set now
                 home_alt,

@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
-import struct
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +17,6 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
 from quadmrac_offboard.common.udp import Addr
 from quadmrac_offboard.offboard import period_kernel as pk
@@ -26,7 +24,8 @@ from quadmrac_offboard.offboard.app import FlyApp
 from quadmrac_offboard.offboard.signals import OUT_CODES, limits_row, setpoint_fields
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant
-from sim_bridge.server import batch_frames, warm_up
+from sim_bridge.server import batch_frames, vehicle_codec, warm_up
+from tests.mav_harness import tlog_frames
 
 VEHICLE: Addr = ("127.0.0.1", 14580)
 
@@ -63,7 +62,7 @@ def fly(tmp: Path, output: str, fast: bool, seconds: float, hostile: bool) -> di
         plant = PaperPlant(cfg)
         warm_up(plant)
         ap = Autopilot(cfg, plant)
-        vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+        vc = vehicle_codec(cfg)
         period = round(cfg.run.control_period_s / ap.dt)
         app = FlyApp(
             cfg,
@@ -123,14 +122,7 @@ def _tlog_records(raw: bytes) -> list[tuple[int, bytes]]:
     """(stamp, frame) per record. Stamps from the first setpoint on are on the vehicle's
     clock (the session has had an ATTITUDE), less that one's (their base is the wall clock
     then); the ones before are the wall clock's, and left out (0)."""
-    out: list[tuple[int, bytes]] = []
-    i = 0
-    while i < len(raw):
-        (ts,) = struct.unpack_from(">Q", raw, i)
-        i += 8
-        n = 10 + raw[i + 1] + 2 + (13 if raw[i + 2] & 1 else 0)  # every record one v2 frame
-        out.append((ts, raw[i : i + n]))
-        i += n
+    out = tlog_frames(raw)
     first = next(k for k, (_, f) in enumerate(out) if f[6] == 191 and f[7] in (139, 82))
     t0 = out[first][0]
     return [(ts - t0 if k >= first else 0, f) for k, (ts, f) in enumerate(out)]

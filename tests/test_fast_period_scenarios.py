@@ -15,11 +15,9 @@ sum up the same."""
 from __future__ import annotations
 
 import asyncio
-import copy
 import dataclasses
 import json
 import math
-import struct
 import time
 import types
 from collections.abc import Callable
@@ -42,7 +40,8 @@ from quadmrac_offboard.offboard.flight_record import BLOCK
 from quadmrac_offboard.offboard.session import Phase
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant
-from sim_bridge.server import batch_frames, warm_up
+from sim_bridge.server import batch_frames, vehicle_codec, warm_up
+from tests.mav_harness import tlog_frames, with_fields
 
 M = mavlink
 VEHICLE: Addr = ("127.0.0.1", 14580)
@@ -155,7 +154,7 @@ def fly(tmp: Path, sc: Scenario, fast: bool, monkeypatch: pytest.MonkeyPatch) ->
         plant = PaperPlant(cfg)
         warm_up(plant)
         ap = Autopilot(cfg, plant)
-        vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
+        vc = vehicle_codec(cfg)
         period = round(cfg.run.control_period_s / ap.dt)
         app = FlyApp(
             cfg,
@@ -228,14 +227,7 @@ def fly(tmp: Path, sc: Scenario, fast: bool, monkeypatch: pytest.MonkeyPatch) ->
 def _tlog_records(raw: bytes) -> list[tuple[int, bytes]]:
     """(stamp, frame) per record; stamps from the first setpoint on less that one's (as in
     tests/test_fast_period.py), the earlier ones (the wall clock's) left out."""
-    out: list[tuple[int, bytes]] = []
-    i = 0
-    while i < len(raw):
-        (ts,) = struct.unpack_from(">Q", raw, i)
-        i += 8
-        n = 10 + raw[i + 1] + 2 + (13 if raw[i + 2] & 1 else 0)
-        out.append((ts, raw[i : i + n]))
-        i += n
+    out = tlog_frames(raw)
     first = next(k for k, (_, f) in enumerate(out) if f[6] == 191 and f[7] in (139, 82))
     t0 = out[first][0]
     return [(ts - t0 if k >= first else 0, f) for k, (ts, f) in enumerate(out)]
@@ -417,8 +409,7 @@ def _retimed(shift_ms: Callable[[Ctx, int], int]) -> Callable[[Ctx, list[Any]], 
             if m.get_type() == "ATTITUDE":
                 d = shift_ms(ctx, int(m.time_boot_ms))
                 if d:
-                    m = copy.copy(m)
-                    m.time_boot_ms = max(0, int(m.time_boot_ms) + d)
+                    m = with_fields(m, time_boot_ms=max(0, int(m.time_boot_ms) + d))
             out.append(m)
         return out
 
@@ -485,8 +476,7 @@ def test_non_finite_telemetry(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         out = []
         for m in msgs:
             if m.get_type() == typ:
-                m = copy.copy(m)
-                setattr(m, field, value)
+                m = with_fields(m, **{field: value})
             out.append(m)
         return out
 
@@ -638,13 +628,9 @@ def test_zeros_trimmed_from_the_telemetry(tmp_path: Path, monkeypatch: pytest.Mo
         out = []
         for m in msgs:
             if m.get_type() == "ATTITUDE" and k % 3 == 0:
-                m = copy.copy(m)
-                m.yawspeed = 0.0
-                m.pitchspeed = 0.0 if k % 2 else -0.0
+                m = with_fields(m, yawspeed=0.0, pitchspeed=0.0 if k % 2 else -0.0)
             elif m.get_type() == "LOCAL_POSITION_NED" and k % 5 == 0:
-                m = copy.copy(m)
-                m.vz = 0.0
-                m.vy = 0.0
+                m = with_fields(m, vz=0.0, vy=0.0)
             out.append(m)
         return out
 

@@ -16,6 +16,7 @@ from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_pat
 from quadmrac_offboard.offboard.session import FlightSession, Phase
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant
+from tests.mav_harness import with_fields
 
 Filter = Callable[[Frame], Frame | None]
 
@@ -167,7 +168,7 @@ def test_nan_telemetry_is_rejected_and_nothing_nan_is_sent(cfg: ExperimentConfig
     def nan_every_tenth(m: Any) -> Any:
         n[0] += 1
         if n[0] % 10 == 0:
-            m.roll = float("nan")
+            m = with_fields(m, roll=float("nan"))
         return m
 
     lp.to_ctrl = _attitude_tamper(nan_every_tenth)

@@ -77,8 +77,12 @@ def frame_crc(frame: bytes | bytearray, header_len: int, payload_len: int, msgid
 
 def _light_class(cls: Any) -> Any:
     """A named tuple standing in for a pymavlink message class: the fields in wire order
-    (what ``unpack`` returns), ``get_type()`` and the class's name and id. Built from the
-    tuple in one C call, where the pymavlink object costs about thirty attribute stores."""
+    (an array field a list, as pymavlink has it), ``get_type()`` and the class's name and
+    id. Built from the payload's tuple in one C call (a list per array field), where the
+    pymavlink object costs about thirty attribute stores. ``heavy()`` gives the pymavlink
+    object (what signing and clamping need). No char[] fields (they decode to bytes)."""
+    if "char" in cls.fieldtypes:
+        raise ValueError(f"{cls.msgname}: a light class has no char[] fields")
     name = cls.msgname
 
     def get_type(self: Any) -> str:
@@ -87,18 +91,72 @@ def _light_class(cls: Any) -> Any:
     def get_msgId(self: Any) -> int:  # pymavlink's name
         return int(cls.id)
 
+    def heavy(self: Any) -> Any:
+        return cls(**self._asdict())
+
+    # (offset, length) of each wire-order field in the payload's flat tuple; None: flat
+    offsets, acc = [], 0
+    for n in cls.lengths:
+        offsets.append(acc)
+        acc += n
+    groups = None if acc == len(cls.lengths) else list(zip(offsets, cls.lengths, strict=True))
     base = namedtuple(f"Light{cls.__name__}", cls.ordered_fieldnames)  # type: ignore[misc]
     ns = {"__slots__": (), "msgname": name, "id": cls.id, "get_type": get_type}
-    ns["get_msgId"] = get_msgId
+    ns |= {"get_msgId": get_msgId, "heavy": heavy, "groups": groups, "pymavlink_class": cls}
     return type(base.__name__, (base,), ns)
 
 
-# Telemetry a controller reads every period, decoded without pymavlink (MavCodec's
-# ``light``): msgid -> (payload struct, CRC_EXTRA as a byte, the light class).
-_LIGHT: dict[int, tuple[struct.Struct, bytes, Any]] = {
-    cls.id: (struct.Struct(cls.unpacker.format), bytes((cls.crc_extra,)), _light_class(cls))
-    for cls in (mavlink.MAVLink_attitude_message, mavlink.MAVLink_local_position_ned_message)
+def _heavy(msg: Any) -> Any:
+    """A light message's pymavlink object."""
+    return msg.heavy()
+
+
+def light_message(lcls: Any, flat: tuple[Any, ...]) -> Any:
+    """A light message from its payload's flat tuple (what ``struct.unpack`` gives)."""
+    g = lcls.groups
+    if g is None:
+        return lcls._make(flat)
+    return lcls._make([flat[o] if n == 1 else list(flat[o : o + n]) for o, n in g])
+
+
+LightSpec = tuple[struct.Struct, bytes, Any]  # payload struct, CRC_EXTRA as a byte, class
+
+
+def _light_spec(cls: Any) -> LightSpec:
+    return struct.Struct(cls.unpacker.format), bytes((cls.crc_extra,)), _light_class(cls)
+
+
+# Messages a program reads every period, decoded without pymavlink (MavCodec's ``light``):
+# msgid -> LightSpec. The telemetry a controller flies on; the setpoints a vehicle flies.
+_LIGHT: dict[int, LightSpec] = {
+    cls.id: _light_spec(cls)
+    for cls in (
+        mavlink.MAVLink_attitude_message,
+        mavlink.MAVLink_local_position_ned_message,
+        mavlink.MAVLink_highres_imu_message,
+        mavlink.MAVLink_attitude_quaternion_message,
+        mavlink.MAVLink_set_actuator_control_target_message,
+        mavlink.MAVLink_set_attitude_target_message,
+        mavlink.MAVLink_set_position_target_local_ned_message,
+        mavlink.MAVLink_set_position_target_global_int_message,
+    )
 }
+LIGHT_TELEMETRY = frozenset(
+    {mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED}
+)
+LIGHT_SETPOINTS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+        mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET,
+        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED,
+        mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT,
+    }
+)
+
+
+def light_class(msgid: int) -> Any:
+    """The light class of ``msgid`` (one of _LIGHT's): a sender builds messages of it."""
+    return _LIGHT[msgid][2]
 
 
 def split_frames(data: bytes | bytearray, rejects: Counter[str]) -> list[tuple[int, int]]:
@@ -221,7 +279,7 @@ class MavCodec:
         *,
         signing: Signing | None = None,
         require_signed: bool = False,
-        light: bool = False,
+        light: bool | frozenset[int] = False,
     ) -> None:
         self.sysid = sysid
         self.compid = compid
@@ -241,11 +299,13 @@ class MavCodec:
         self.rx_frames = 0
         self.tx_frames = 0
         self.tx_bytes = 0
-        # light: ATTITUDE and LOCAL_POSITION_NED (unsigned MAVLink 2, good CRC) decode to
-        # named tuples of their fields instead of pymavlink objects (a controller reads
-        # only the fields); anything else, or anything amiss, takes the general path,
-        # which counts it. Off for signed links: their frames need the signature checked.
-        self._light = _LIGHT if light and signing is None else None
+        # light: these ids (True: LIGHT_TELEMETRY), unsigned MAVLink 2 with a good CRC,
+        # decode to named tuples of their fields instead of pymavlink objects (a program
+        # reads only the fields); anything else, or anything amiss, takes the general
+        # path, which counts it. Off for signed links: their frames need the signature
+        # checked.
+        ids = LIGHT_TELEMETRY if light is True else light or frozenset()
+        self._light = {i: _LIGHT[i] for i in ids} if ids and signing is None else None
 
     @property
     def mav(self) -> Any:
@@ -366,6 +426,8 @@ class MavCodec:
         try:
             return self._pack(msg)
         except (struct.error, OverflowError, ValueError, TypeError):
+            if isinstance(msg, tuple):  # a light message: clamped as its pymavlink object
+                msg = _heavy(msg)
             for name in clamp_fields(msg):
                 self.clamped[f"{type(msg).msgname}.{name}"] += 1
             return self._pack(msg)
@@ -374,13 +436,16 @@ class MavCodec:
         """Unsigned MAVLink 2 frames of messages without char[] fields are built here (the
         same bytes as pymavlink's packer, tests/test_codec.py, at a fraction of its cost);
         the rest, and every signed frame, go through pymavlink."""
-        plan = None if self.signing is not None else _pack_plan(msg)
+        plan = None
+        if self.signing is None:
+            plan = _PACK_PLANS.get(type(msg)) or _pack_plan(msg)
         if plan is None:
             if self.signing is not None:
                 # pymavlink adds 1 (10 µs) per frame; the clock must follow the wall clock
                 # or a peer started later finds our stream a minute stale.
                 self._tx.signing.timestamp = self.signing.next_timestamp()
-            buf = bytes(msg.pack(self._tx))
+            heavy = _heavy(msg) if isinstance(msg, tuple) else msg
+            buf = bytes(heavy.pack(self._tx))
         else:
             fields, payload_st, extra, mid = plan
             payload = payload_st.pack(*fields(msg)).rstrip(b"\0") or b"\0"
@@ -407,7 +472,7 @@ _HEAD = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 
 
-def _light_frame(raw: bytes | bytearray, spec: tuple[struct.Struct, bytes, Any]) -> Frame | None:
+def _light_frame(raw: bytes | bytearray, spec: LightSpec) -> Frame | None:
     """An unsigned MAVLink 2 frame of a light class, or None if its CRC is wrong (the
     general path then counts it)."""
     st, extra, cls = spec
@@ -419,7 +484,7 @@ def _light_frame(raw: bytes | bytearray, spec: tuple[struct.Struct, bytes, Any])
         t = st.unpack_from(raw, HEADER_V2)
     else:  # MAVLink 2 truncates trailing zeros
         t = st.unpack(raw[HEADER_V2:end].ljust(st.size, b"\0"))
-    return Frame(cls._make(t), raw, raw[5], raw[6], cls.id, 2, False)
+    return Frame(light_message(cls, t), raw, raw[5], raw[6], cls.id, 2, False)
 
 
 def _crc(data: bytes) -> int:
@@ -519,31 +584,38 @@ def _plan(cls: Any) -> tuple[Any, int, list[int] | None, list[tuple[int, int]], 
     return cls, cls.unpacker.size, flat, groups, str_idx
 
 
-# msgid -> (the wire-order field values of a message as one flat tuple, the payload's
-# struct, CRC_EXTRA as a byte, msgid), or None for messages with char[] fields.
+# class -> (the wire-order field values of a message as one flat tuple, the payload's
+# struct, CRC_EXTRA as a byte, msgid), or None for messages with char[] fields. Keyed by
+# class: a light class (a tuple already in wire order) and pymavlink's share the id.
 _PackPlan = tuple[Any, struct.Struct, bytes, int]
-_PACK_PLANS: dict[int, _PackPlan | None] = {}
+_PACK_PLANS: dict[type, _PackPlan | None] = {}
 
 
 def _pack_plan(msg: Any) -> _PackPlan | None:
     """The pack plan of ``msg``'s class (worked out on its first message), or None for
     messages with char[] fields (pymavlink packs their raw byte strings its own way)."""
     cls = type(msg)
-    mid = cls.id  # not msg.id: some messages have a field named id
     try:
-        return _PACK_PLANS[mid]
+        return _PACK_PLANS[cls]
     except KeyError:
         pass
+    heavy = getattr(cls, "pymavlink_class", cls)  # a light class's pymavlink class
     plan: _PackPlan | None = None
-    if "char" not in cls.fieldtypes:
+    if "char" not in heavy.fieldtypes:
+        flat_light = heavy is not cls and cls.groups is None
         plan = (
-            _field_getter(cls),
-            struct.Struct(cls.unpacker.format),
-            bytes((cls.crc_extra,)),
-            mid,
+            _as_is if flat_light else _field_getter(heavy),
+            struct.Struct(heavy.unpacker.format),
+            bytes((heavy.crc_extra,)),
+            heavy.id,  # not msg.id: some messages have a field named id
         )
-    _PACK_PLANS[mid] = plan
+    _PACK_PLANS[cls] = plan
     return plan
+
+
+def _as_is(m: Any) -> Any:
+    """A flat light message is its payload's values in wire order already."""
+    return m
 
 
 def _field_getter(cls: Any) -> Any:

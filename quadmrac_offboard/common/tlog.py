@@ -25,6 +25,7 @@ from typing import Any, BinaryIO
 from quadmrac_offboard.common.codec import split_frames
 
 _TS = struct.Struct(">Q")
+_UNCOUNTED: Counter[str] = Counter()  # what is not a frame: the receiver counts it
 LOG = logging.getLogger(__name__)
 
 
@@ -182,7 +183,7 @@ class TlogWriter:
         stamp = _TS.pack(ts)
         buf = self._buf
         n = 0
-        for a, b in split_frames(data, Counter()) if spans is None else spans:
+        for a, b in split_frames(data, _UNCOUNTED) if spans is None else spans:
             buf += stamp
             buf += data[a:b]
             n += 1

@@ -25,7 +25,7 @@ from quadmrac_offboard.offboard.session import WANTED_MSGIDS, FlightSession, Pha
 from quadmrac_offboard.results import table
 from sim_bridge.autopilot import Autopilot
 from sim_bridge.plant_backend import PaperPlant, steps_of
-from sim_bridge.server import batch_frames, warm_up
+from sim_bridge.server import batch_frames, vehicle_codec, warm_up
 from sim_bridge.vehicle_faults import VehicleFaults
 
 TICK_S = 0.001  # resolution of the virtual clock (link delays, the watchdog)
@@ -69,8 +69,9 @@ def fly_virtual(
     faults = VehicleFaults(profile.sensor, profile.plant, profile.seed)
     ap = Autopilot(cfg, plant, faults)
     session = FlightSession(cfg, duration)
-    vc = MavCodec(cfg.vehicle.sysid, cfg.vehicle.compid)
-    cc = MavCodec(cfg.offboard.sysid, cfg.offboard.compid)
+    vc = vehicle_codec(cfg)
+    # light as the controller's (offboard/app.py)
+    cc = MavCodec(cfg.offboard.sysid, cfg.offboard.compid, light=True)
     origin = Origin()
     up = FaultPipe(profile.up, profile.seed, "up", origin=origin)
     down = FaultPipe(profile.down, profile.seed, "down", origin=origin)

@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadmrac_offboard.common.codec import HEADER_V2, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
-from quadmrac_offboard.common.mav_crc import x25_byte, x25_span
+from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, put_uint
 from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
 from quadmrac_offboard.control.reference import N_R, command_at
 from quadmrac_offboard.control.step import control_step_into
@@ -83,23 +83,10 @@ N_FS = 27
 
 
 @hot
-def _crc_ok(data: bytes, i: int, mlen: int, extra: int) -> bool:
-    crc = x25_byte(x25_span(data, i + 1, i + HEADER_V2 + mlen, 0xFFFF), extra)
-    end = i + HEADER_V2 + mlen
-    return crc == (data[end] | (data[end + 1] << 8))
-
-
-@hot
 def _payload(data: bytes, i: int, mlen: int, scratch: np.ndarray) -> None:
     """A 28-byte payload into ``scratch``, zero-extended (MAVLink 2 trims trailing zeros)."""
     for k in range(32):
         scratch[k] = data[i + HEADER_V2 + k] if k < mlen else 0
-
-
-@hot
-def _put_uint(out: np.ndarray, at: int, v: int, n: int) -> None:
-    for k in range(n):
-        out[at + k] = (v >> (8 * k)) & 0xFF
 
 
 @hot
@@ -116,7 +103,7 @@ def _pack_setpoint(
     p = HEADER_V2
     if kind == OUT_ACTUATOR:
         mid, extra = ACTUATOR_ID, ACTUATOR_EXTRA
-        _put_uint(out, p, t_ms * 1000, 8)  # time_usec
+        put_uint(out, p, t_ms * 1000, 8)  # time_usec
         for k in range(32):
             out[p + 8 + k] = scratch[k]
         out[p + 40] = 0  # group_mlx
@@ -125,27 +112,16 @@ def _pack_setpoint(
         plen = 43
     else:
         mid, extra = ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA
-        _put_uint(out, p, t_ms, 4)  # time_boot_ms
+        put_uint(out, p, t_ms, 4)  # time_boot_ms
         for k in range(32):
             out[p + 4 + k] = scratch[k]
         out[p + 36] = ts
         out[p + 37] = tc
         out[p + 38] = int(fs[F_MASK])
         plen = 39
-    while plen > 1 and out[p + plen - 1] == 0:
-        plen -= 1
-    out[0] = STX_V2
-    out[1] = plen
-    out[2] = 0
-    out[3] = 0
-    out[4] = int(fs[F_SEQ])
-    out[5] = int(fs[F_SYSID])
-    out[6] = int(fs[F_COMPID])
-    _put_uint(out, 7, mid, 3)
-    crc = x25_byte(x25_span(out, 1, p + plen, 0xFFFF), extra)
-    out[p + plen] = crc & 0xFF
-    out[p + plen + 1] = crc >> 8
-    return p + plen + 2
+    return finish_frame(
+        out, 0, plen, int(fs[F_SEQ]), int(fs[F_SYSID]), int(fs[F_COMPID]), mid, extra
+    )
 
 
 @hot
@@ -201,14 +177,14 @@ def fly_period(
         elif flags != 0 or data[i + 5] != ts or data[i + 6] != tc:
             return BAIL  # signed, or not the vehicle's: the general path decides
         elif mid == ATTITUDE_ID:
-            if att >= 0 or not _crc_ok(data, i, mlen, ATTITUDE_EXTRA):
+            if att >= 0 or not crc_ok(data, i, mlen, ATTITUDE_EXTRA):
                 return BAIL
             att = i
             z_att, vz_att = z, vz  # the altitude as it is when ATTITUDE is handled
             _payload(data, i, mlen, scratch)
             rx += 1
         elif mid == LOCAL_POSITION_ID:
-            if not _crc_ok(data, i, mlen, LOCAL_POSITION_EXTRA):
+            if not crc_ok(data, i, mlen, LOCAL_POSITION_EXTRA):
                 return BAIL
             _payload(data, i, mlen, scratch[32:])
             lz, lvz = np.float64(f32[8 + 3]), np.float64(f32[8 + 6])
