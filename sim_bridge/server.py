@@ -340,6 +340,9 @@ class SimServer:
         if len(self.stats.peers) < MAX_PEERS_LISTED:
             self.stats.peers.add(addr)
         self.onboard_peers.heard_partner(now)
+        # (the general path asks whether the sender gets telemetry: that also expires
+        # silent subscribers and counts those over the limit, per datagram)
+        self.onboard_peers.is_target(addr, now)
         self.stats.rx_frames += 1
         self._last_setpoint_wall = time.monotonic()
         due = ap.fly_steady(values, self.period_steps)
@@ -350,10 +353,12 @@ class SimServer:
             frames = self.steady.pack(ap.t_ms(), self.codec.seq)
         if frames is None:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
+        else:  # the instant's estimate as make_message(ATTITUDE) would have left it
+            ap.reports.adopt(self.steady.meas, self.steady.plant.hx)
+            ap.reports.note_truth()
         for link in range(1, len(due)):
             ap.queue_streams(link, due[link])
         if frames is not None:
-            ap.reports.note_truth()  # as make_message(ATTITUDE) does
             for f in frames:
                 self.codec.count_sent(f)
             self.stats.tx_frames += len(frames)

@@ -47,6 +47,16 @@ class Reports:
             self._att = None
         return self._meas, self._h
 
+    def adopt(self, meas: np.ndarray, h: np.ndarray) -> None:
+        """This instant's estimate as the in-flight path measured it for the frames it
+        packed (sim_bridge/steady_period.py): later requests within the instant are built
+        from it, as they would be from the general path's cache."""
+        self._cache_step = self.ap.steps
+        self._cache = {}
+        self._meas = meas.copy()
+        self._h = h[:4].copy()
+        self._att = None
+
     def _attitude(self) -> tuple[float, ...]:
         """The attitude streams' values this instant (tm.attitude_fields), computed once."""
         if self._att is None:

@@ -15,6 +15,7 @@ import asyncio
 import dataclasses
 import math
 import socket
+import struct
 import threading
 from pathlib import Path
 from typing import Any, cast
@@ -27,6 +28,7 @@ from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_pat
 from quadmrac_offboard.common.udp import free_udp_port
 from sim_bridge import steady_period as sp
 from sim_bridge import telemetry as tm
+from sim_bridge.autopilot import LINK_ONBOARD
 from sim_bridge.disturbances import measure
 from sim_bridge.plant_backend import PaperPlant
 from sim_bridge.server import SimServer
@@ -281,3 +283,77 @@ def test_the_packed_frames_are_the_codecs() -> None:
             assert got == want, trial
     assert 0 < declined < 100
     assert steady.pack(2**32, 0) is None  # past time_boot_ms's range: the general path
+
+
+class _Rig:
+    """A lockstep SimServer driven in process through ``_receive``, as its sockets would
+    drive it, its sends kept as (link, destination, bytes)."""
+
+    def __init__(self, steady: bool, tmp: Path) -> None:
+        self.sent: list[tuple[str, Any, bytes]] = []
+        srv = SimServer(
+            _config(),
+            bind=("127.0.0.1", 0),
+            remote=CLIENT,
+            clock="lockstep",
+            tlog=tmp / f"rig-{steady}.tlog",
+            gcs=("127.0.0.1", 14550),
+            steady=steady,
+        )
+        srv.endpoint.send = lambda d, a=None: self.sent.append(("onboard", a, bytes(d)))  # type: ignore[method-assign,misc]
+        assert srv.gcs_endpoint is not None
+        srv.gcs_endpoint.send = lambda d, a=None: self.sent.append(("gcs", a, bytes(d)))  # type: ignore[method-assign,misc]
+        self.srv = srv
+        self.script = Script()
+        # as run() starts a lockstep vehicle: the t = 0 telemetry waits for a client
+        srv._held, srv.ap.outbox = srv.ap.outbox, []
+        srv.ap.gcs_outbox = []
+        srv._boot_heartbeat()
+        srv.flush()
+
+    def rx(self, *datagrams: bytes, addr: tuple[str, int] = ("127.0.0.1", 14540)) -> None:
+        for d in datagrams:
+            self.srv._receive(d, addr, LINK_ONBOARD)
+
+
+CLIENT = ("127.0.0.1", 14540)
+
+
+def _fly_in_process(steady: bool, tmp: Path) -> tuple[_Rig, dict[str, Any]]:
+    r = _Rig(steady, tmp)
+    s, mav = r.script, r.script.mav
+    r.rx(bytes(s.c.pack(mav.heartbeat_encode(18, 8, 0, 0, 0, 3))))
+    # faults may be injected (SYS_FAILURE_EN = 1, an INT32 sent bytewise as PX4's)
+    one = struct.unpack("<f", struct.pack("<i", 1))[0]
+    r.rx(bytes(s.c.pack(mav.param_set_encode(1, 1, b"SYS_FAILURE_EN", one, 6))))
+    for k in range(7):
+        r.rx(*s(k))
+    for i in range(10):  # ten subscribers: two over the limit, counted per datagram
+        hb = s.c.pack(mav.heartbeat_encode(6, 8, 0, 0, 4, 3))
+        ask = s.c.pack(mav.request_data_stream_encode(1, 1, 0, 4, 1))
+        r.rx(bytes(hb) + bytes(ask), addr=("127.0.0.1", 16000 + i))
+    for k in range(7, 120):
+        r.rx(*s(k))
+        if k == 90:  # a sensor fault and requests for the instant's messages
+            r.rx(s.command(420, 0, 4, 0), s.command(512, 30), s.command(512, 105))
+    rep = r.srv.report()
+    rep["links"]["onboard"].pop("others")  # the input gates' wall-clock windows
+    rep.pop("tlog")
+    return r, rep
+
+
+def test_the_path_keeps_the_instant_and_the_subscribers_as_the_general_path(
+    tmp_path: Path,
+) -> None:
+    """What a review found the first version missed: a message requested within the
+    path's instant after a sensor fault was injected (built from the instant's estimate,
+    as the general path's cache has it), and the subscribers' bookkeeping each datagram
+    does (silent ones expired, those over the limit counted)."""
+    (fast, ra), (general, rb) = _fly_in_process(True, tmp_path), _fly_in_process(False, tmp_path)
+    assert fast.srv.steady is not None and fast.srv.steady.taken > 50
+    ra.pop("in_flight_path")
+    rb.pop("in_flight_path")
+    assert fast.sent == general.sent
+    assert ra == rb
+    assert ra["links"]["onboard"]["subscribers over the limit"] > 100
+    assert ra["handled"]["COMMAND_LONG"] >= 3
