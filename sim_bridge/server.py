@@ -348,21 +348,22 @@ class SimServer:
         due = ap.fly_steady(values, self.period_steps)
         self.stats.advances += 1
         self._last_advance = time.monotonic()
-        frames = None
+        packed = None
         if due[LINK_ONBOARD] == STEADY_STREAMS and not ap.outbox:
-            frames = self.steady.pack(ap.t_ms(), self.codec.seq)
-        if frames is None:
+            packed = self.steady.pack(ap.t_ms(), self.codec.seq)
+        if packed is None:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
         else:  # the instant's estimate as make_message(ATTITUDE) would have left it
             ap.reports.adopt(self.steady.meas, self.steady.plant.hx)
             ap.reports.note_truth()
         for link in range(1, len(due)):
             ap.queue_streams(link, due[link])
-        if frames is not None:
+        if packed is not None:
+            datagram, frames = packed
             for f in frames:
                 self.codec.count_sent(f)
             self.stats.tx_frames += len(frames)
-            self._send_batches([(LINK_ONBOARD, None, b"".join(frames), list(frames))])
+            self._send_batches([(LINK_ONBOARD, None, datagram, frames)])
         if ap.outbox or ap.gcs_outbox:
             self.flush()
         if self._finished():

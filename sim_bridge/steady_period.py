@@ -133,7 +133,7 @@ def pack_state_frames(
     measure(x, dr, meas)
     d = tm.attitude_fields(meas)
     lpn = (hx[0], hx[1], -meas[6], hx[2], hx[3], -meas[7])
-    att = (d[0], d[1], d[2], d[3], d[4], d[5])
+    att = (d[tm.AF_ROLL], d[tm.AF_PITCH], d[tm.AF_YAW], d[tm.AF_P], d[tm.AF_Q], d[tm.AF_R])
     for v in lpn:
         if not _fits_f32(v, f32):
             return BAIL
@@ -192,8 +192,9 @@ class SteadyPeriod:
             return None
         return self.vals.copy()  # the setpoint keeps its own array
 
-    def pack(self, t_ms: int, seq: int) -> tuple[bytes, bytes] | None:
-        """The instant's LOCAL_POSITION_NED and ATTITUDE frames, or None (general path)."""
+    def pack(self, t_ms: int, seq: int) -> tuple[bytes, list[bytes]] | None:
+        """The instant's LOCAL_POSITION_NED and ATTITUDE frames as one datagram and as
+        its two frames, or None (general path)."""
         if not 0 <= t_ms <= T_MS_MAX:
             return None
         self.vs[VS_T_MS], self.vs[VS_SEQ] = t_ms, seq
@@ -201,5 +202,5 @@ class SteadyPeriod:
         if n == BAIL:
             return None
         first = int(self.vs[VS_FIRST])
-        buf = self.out.tobytes()
-        return buf[:first], buf[first:n]
+        datagram = self.out[:n].tobytes()
+        return datagram, [datagram[:first], datagram[first:]]

@@ -79,7 +79,10 @@ PREARM_CHECK = 0x10000000
 SENSORS = GYRO | ACCEL | MAG | BARO | GPS | AHRS | MOTOR_OUTPUTS | GEOFENCE
 
 
+@njit(cache=True)
 def wrap_pi(a: float) -> float:
+    """An angle into [-π, π) (compiled: attitude_fields calls it; Python's float % and
+    numba's agree, CPython's float_rem)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -96,11 +99,10 @@ AF_ROLL, AF_PITCH, AF_YAW, AF_P, AF_Q, AF_R, AF_QW, AF_QX, AF_QY, AF_QZ = range(
 @njit(cache=True)
 def attitude_fields(m: np.ndarray) -> tuple:  # type: ignore[type-arg]
     """The attitude streams' values of measurement ``m``, computed once per instant in one
-    call (the same arithmetic as wrap_pi, body_rates and euler_to_quaternion)."""
+    call (the same calls as body_rates; the slots AF_*)."""
     p, q, r = euler_to_body_rates(m[0], m[2], m[1], m[3], m[5])
     w, x, y, z = euler_to_quaternion(m[0], m[2], m[4])
-    yaw = (m[4] + math.pi) % (2.0 * math.pi) - math.pi
-    return (m[0], m[2], yaw, p, q, r, w, x, y, z)
+    return (m[0], m[2], wrap_pi(m[4]), p, q, r, w, x, y, z)
 
 
 # The per-period streams are light messages (common/codec.py): named tuples of their
@@ -113,13 +115,12 @@ _HIGHRES_IMU = light_class(HIGHRES_IMU)
 
 def attitude(t_ms: int, d: tuple[float, ...]) -> Any:
     """ATTITUDE from attitude_fields' values ``d``."""
-    return _ATTITUDE(t_ms, d[0], d[1], d[2], d[3], d[4], d[5])
+    return _ATTITUDE(t_ms, d[AF_ROLL], d[AF_PITCH], d[AF_YAW], d[AF_P], d[AF_Q], d[AF_R])
 
 
 def attitude_quaternion(t_ms: int, d: tuple[float, ...]) -> Any:
-    return _ATTITUDE_QUATERNION(
-        t_ms, d[6], d[7], d[8], d[9], d[3], d[4], d[5], [0.0, 0.0, 0.0, 0.0]
-    )
+    q = (d[AF_QW], d[AF_QX], d[AF_QY], d[AF_QZ])
+    return _ATTITUDE_QUATERNION(t_ms, *q, d[AF_P], d[AF_Q], d[AF_R], [0.0, 0.0, 0.0, 0.0])
 
 
 def local_position(t_ms: int, m: Sequence[float], h: Sequence[float]) -> Any:
@@ -287,8 +288,9 @@ def highres_imu(
     # The ISA troposphere's pressure (hPa), no lower than zero: the formula's base turns
     # negative at 44.3 km, where a real number to a fractional power is complex.
     press = 1013.25 * max(0.0, 1 - 2.25577e-5 * alt) ** 5.25588
+    gyro = (d[AF_P], d[AF_Q], d[AF_R])
     return _HIGHRES_IMU(
-        t_us, 0.0, 0.0, az, d[3], d[4], d[5], 0.21, 0.0, 0.42, press, 0.0, alt, 25.0, 0x1FFF, 0
+        t_us, 0.0, 0.0, az, *gyro, 0.21, 0.0, 0.42, press, 0.0, alt, 25.0, 0x1FFF, 0
     )
 
 

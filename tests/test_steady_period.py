@@ -280,7 +280,7 @@ def test_the_packed_frames_are_the_codecs() -> None:
             declined += 1
             assert got is None, trial
         else:
-            assert got == want, trial
+            assert got == (b"".join(want), list(want)), trial
     assert 0 < declined < 100
     assert steady.pack(2**32, 0) is None  # past time_boot_ms's range: the general path
 

@@ -75,6 +75,22 @@ def frame_crc(frame: bytes | bytearray, header_len: int, payload_len: int, msgid
     return x25(bytes((extra,)), crc)
 
 
+_OFFSETS: dict[int, list[int]] = {}
+
+
+def _offsets(cls: Any) -> list[int]:
+    """Where each wire-order field starts in the payload's flat tuple (an array field
+    takes one item per element, a char[] field one)."""
+    off = _OFFSETS.get(cls.id)
+    if off is None:
+        off, acc = [], 0
+        for n in cls.lengths:
+            off.append(acc)
+            acc += n
+        _OFFSETS[cls.id] = off
+    return off
+
+
 def _light_class(cls: Any) -> Any:
     """A named tuple standing in for a pymavlink message class: the fields in wire order
     (an array field a list, as pymavlink has it), ``get_type()`` and the class's name and
@@ -95,11 +111,8 @@ def _light_class(cls: Any) -> Any:
         return cls(**self._asdict())
 
     # (offset, length) of each wire-order field in the payload's flat tuple; None: flat
-    offsets, acc = [], 0
-    for n in cls.lengths:
-        offsets.append(acc)
-        acc += n
-    groups = None if acc == len(cls.lengths) else list(zip(offsets, cls.lengths, strict=True))
+    flat = sum(cls.lengths) == len(cls.lengths)
+    groups = None if flat else list(zip(_offsets(cls), cls.lengths, strict=True))
     base = namedtuple(f"Light{cls.__name__}", cls.ordered_fieldnames)  # type: ignore[misc]
     ns = {"__slots__": (), "msgname": name, "id": cls.id, "get_type": get_type}
     ns |= {"get_msgId": get_msgId, "heavy": heavy, "groups": groups, "pymavlink_class": cls}
@@ -628,20 +641,6 @@ def _field_getter(cls: Any) -> Any:
             raise ValueError(f"{cls.msgname}: field name {name!r}")
         parts.append(f"*m.{name}" if cls.array_lengths[i] else f"m.{name}")
     return eval(f"lambda m: ({', '.join(parts)},)")  # generated from the checked names
-
-
-_OFFSETS: dict[int, list[int]] = {}
-
-
-def _offsets(cls: Any) -> list[int]:
-    off = _OFFSETS.get(cls.id)
-    if off is None:
-        off, acc = [], 0
-        for n in cls.lengths:
-            off.append(acc)
-            acc += n
-        _OFFSETS[cls.id] = off
-    return off
 
 
 def payload(frame: Frame) -> bytes:

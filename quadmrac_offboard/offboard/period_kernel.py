@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadmrac_offboard.common.codec import HEADER_V2, IFLAG_SIGNED, SIGNATURE_LEN, STX_V2
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
-from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, put_uint
+from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, get_uint, put_uint
 from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
 from quadmrac_offboard.control.reference import N_R, command_at
 from quadmrac_offboard.control.step import control_step_into
@@ -171,7 +171,7 @@ def fly_period(
         spans[2 * nspan] = i
         spans[2 * nspan + 1] = end
         nspan += 1
-        mid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+        mid = get_uint(data, i + 7, 3)
         if mid >= wanted.size or wanted[mid] == 0:
             skipped += 1
         elif flags != 0 or data[i + 5] != ts or data[i + 6] != tc:
