@@ -40,7 +40,7 @@ from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
 from sim_bridge.link_peers import LinkPeers
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
-from sim_bridge.steady_period import STEADY_STREAMS, SteadyPeriod
+from sim_bridge.steady_period import MASKS, P_IMU, SteadyPeriod
 from sim_bridge.vehicle_faults import VehicleFaults
 
 # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
@@ -349,8 +349,12 @@ class SimServer:
         self.stats.advances += 1
         self._last_advance = time.monotonic()
         packed = None
-        if due[LINK_ONBOARD] == STEADY_STREAMS and not ap.outbox:
-            packed = self.steady.pack(ap.t_ms(), self.codec.seq)
+        mask = MASKS.get(tuple(due[LINK_ONBOARD]), 0) if not ap.outbox else 0
+        if mask:
+            imu = None
+            if mask & P_IMU:  # what telemetry.highres_imu is given
+                imu = (ap.t_us(), ap.plant.thrust_n(), ap.params.value("SIM_MASS"), ap.v.home_alt_m)
+            packed = self.steady.pack(mask, ap.t_ms(), self.codec.seq, imu)
         if packed is None:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
         else:  # the instant's estimate as make_message(ATTITUDE) would have left it

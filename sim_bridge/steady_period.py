@@ -34,14 +34,26 @@ from sim_bridge.disturbances import measure
 BAIL = -1  # not this path's: nothing was changed
 
 _ACT = mavlink.MAVLink_set_actuator_control_target_message
-_ATT = mavlink.MAVLink_attitude_message
-_LPN = mavlink.MAVLink_local_position_ned_message
 ACTUATOR_ID, ACTUATOR_EXTRA, ACTUATOR_NAME = _ACT.id, _ACT.crc_extra, _ACT.msgname
-ATTITUDE_EXTRA, LOCAL_POSITION_EXTRA = _ATT.crc_extra, _LPN.crc_extra
-# The streams this path packs, in the order the vehicle emits them (telemetry.EMIT_ORDER).
-STEADY_STREAMS = [tm.LOCAL_POSITION_NED, tm.ATTITUDE]
-FRAMES_MAX = 2 * (HEADER_V2 + 28 + 2)  # the two frames, 28-byte payloads
+_EXTRA = {
+    mid: mavlink.mavlink_map[mid].crc_extra
+    for mid in (tm.LOCAL_POSITION_NED, tm.HIGHRES_IMU, tm.ATTITUDE_QUATERNION, tm.ATTITUDE)
+}
+LOCAL_POSITION_EXTRA, HIGHRES_IMU_EXTRA = _EXTRA[tm.LOCAL_POSITION_NED], _EXTRA[tm.HIGHRES_IMU]
+QUATERNION_EXTRA, ATTITUDE_EXTRA = _EXTRA[tm.ATTITUDE_QUATERNION], _EXTRA[tm.ATTITUDE]
+# The per-period streams this path packs, in the order the vehicle emits them
+# (telemetry.EMIT_ORDER), and their bits in the mask pack_state_frames is given.
+PACKED = (tm.LOCAL_POSITION_NED, tm.HIGHRES_IMU, tm.ATTITUDE_QUATERNION, tm.ATTITUDE)
+P_LPN, P_IMU, P_ATTQ, P_ATT = 1, 2, 4, 8
+# every due list the path packs (a stream subset in emission order) -> its mask
+MASKS = {
+    tuple(mid for k, mid in enumerate(PACKED) if mask & (1 << k)): mask
+    for mask in range(1, 1 << len(PACKED))
+}
+PAYLOADS = (28, 63, 48, 28)  # their payloads' lengths, untrimmed
+FRAMES_MAX = sum(PAYLOADS) + len(PACKED) * (HEADER_V2 + 2)
 T_MS_MAX = 2**32 - 1  # time_boot_ms is uint32
+T_US_MAX = 2**53  # time_usec is carried in the float64 row: exact up to here (285 years)
 
 # The float64 row: the link's constants, refreshed per call, and what the calls give.
 (
@@ -53,9 +65,16 @@ T_MS_MAX = 2**32 - 1  # time_boot_ms is uint32
     VS_TAU_Z,
     VS_SEQ,  # the link's next sequence number
     VS_T_MS,  # the instant's time_boot_ms
-    VS_FIRST,  # written: the first frame's length
-) = range(9)
-N_VS = 9
+    VS_T_US,  # ... and time_usec, the rotors' thrust (N), the mass and the home's altitude:
+    VS_THRUST,  # HIGHRES_IMU's (telemetry.highres_imu)
+    VS_MASS,
+    VS_HOME_ALT,
+    VS_LEN0,  # written: the frames' lengths, in PACKED's order (0: not packed)
+    VS_LEN1,
+    VS_LEN2,
+    VS_LEN3,
+) = range(16)
+N_VS = 16
 
 
 @hot
@@ -116,7 +135,17 @@ def _fits_f32(v: float, f32: np.ndarray) -> bool:
 
 
 @hot
+def _floats(out: np.ndarray, at: int, vals: tuple, f32: np.ndarray, b4: np.ndarray) -> int:  # type: ignore[type-arg]
+    """float32s from ``out[at]`` on; the offset after them."""
+    for v in vals:
+        put_f32(out, at, v, f32, b4)
+        at += 4
+    return at
+
+
+@hot
 def pack_state_frames(
+    mask: int,
     x: np.ndarray,
     dr: np.ndarray,
     meas: np.ndarray,
@@ -126,34 +155,74 @@ def pack_state_frames(
     f32: np.ndarray,
     b4: np.ndarray,
 ) -> int:
-    """LOCAL_POSITION_NED then ATTITUDE of the plant's present state into ``out`` as
-    telemetry.local_position and telemetry.attitude give them and MavCodec packs them
-    (sequence numbers VS_SEQ and the next): their total length, the first's in VS_FIRST;
-    BAIL if a value does not fit a float32 (the general path clamps and counts it)."""
+    """The streams of ``mask`` (P_* bits) of the plant's present state into ``out``, in
+    PACKED's order, as telemetry.local_position, highres_imu, attitude_quaternion and
+    attitude give them and MavCodec packs them (sequence numbers from VS_SEQ on): their
+    total length, each one's in VS_LEN*; BAIL if a value does not fit a float32 (the
+    general path clamps and counts it)."""
     measure(x, dr, meas)
     d = tm.attitude_fields(meas)
+    gyro = (d[tm.AF_P], d[tm.AF_Q], d[tm.AF_R])
     lpn = (hx[0], hx[1], -meas[6], hx[2], hx[3], -meas[7])
-    att = (d[tm.AF_ROLL], d[tm.AF_PITCH], d[tm.AF_YAW], d[tm.AF_P], d[tm.AF_Q], d[tm.AF_R])
-    for v in lpn:
-        if not _fits_f32(v, f32):
-            return BAIL
-    for v in att:
-        if not _fits_f32(v, f32):
-            return BAIL
+    az = alt = press = 0.0
+    if mask & P_IMU:  # as telemetry.highres_imu computes them
+        az = -vs[VS_THRUST] / vs[VS_MASS]
+        alt = vs[VS_HOME_ALT] + meas[6]
+        press = 1013.25 * max(0.0, 1 - 2.25577e-5 * alt) ** 5.25588
+    imu = (0.0, 0.0, az, gyro[0], gyro[1], gyro[2], 0.21, 0.0, 0.42, press, 0.0, alt, 25.0)
+    quat = (d[tm.AF_QW], d[tm.AF_QX], d[tm.AF_QY], d[tm.AF_QZ], gyro[0], gyro[1], gyro[2])
+    att = (d[tm.AF_ROLL], d[tm.AF_PITCH], d[tm.AF_YAW], gyro[0], gyro[1], gyro[2])
+    if mask & P_LPN:
+        for v in lpn:
+            if not _fits_f32(v, f32):
+                return BAIL
+    if mask & P_IMU:
+        for v in imu:
+            if not _fits_f32(v, f32):
+                return BAIL
+    if mask & (P_ATTQ | P_ATT):  # (a quaternion's parts are within [-1, 1] or NaN)
+        for v in gyro:
+            if not _fits_f32(v, f32):
+                return BAIL
+    if mask & P_ATT:
+        for v in att[:3]:
+            if not _fits_f32(v, f32):
+                return BAIL
     t_ms = int(vs[VS_T_MS])
     seq, sysid, compid = int(vs[VS_SEQ]), int(vs[VS_SYSID]), int(vs[VS_COMPID])
-    p = HEADER_V2
-    put_uint(out, p, t_ms, 4)
-    for k in range(6):
-        put_f32(out, p + 4 + 4 * k, lpn[k], f32, b4)
-    n1 = finish_frame(out, 0, 28, seq, sysid, compid, tm.LOCAL_POSITION_NED, LOCAL_POSITION_EXTRA)
-    p = n1 + HEADER_V2
-    put_uint(out, p, t_ms, 4)
-    for k in range(6):
-        put_f32(out, p + 4 + 4 * k, att[k], f32, b4)
-    n2 = finish_frame(out, n1, 28, seq + 1, sysid, compid, tm.ATTITUDE, ATTITUDE_EXTRA)
-    vs[VS_FIRST] = n1
-    return n1 + n2
+    at = 0
+    for k in range(4):
+        vs[VS_LEN0 + k] = 0
+        if not mask & (1 << k):
+            continue
+        p = at + HEADER_V2
+        if k == 0:
+            put_uint(out, p, t_ms, 4)
+            _floats(out, p + 4, lpn, f32, b4)
+            n = finish_frame(
+                out, at, 28, seq, sysid, compid, tm.LOCAL_POSITION_NED, LOCAL_POSITION_EXTRA
+            )
+        elif k == 1:
+            put_uint(out, p, int(vs[VS_T_US]), 8)
+            q = _floats(out, p + 8, imu, f32, b4)
+            put_uint(out, q, 0x1FFF, 2)  # fields_updated
+            out[q + 2] = 0  # id
+            n = finish_frame(out, at, 63, seq, sysid, compid, tm.HIGHRES_IMU, HIGHRES_IMU_EXTRA)
+        elif k == 2:
+            put_uint(out, p, t_ms, 4)
+            q = _floats(out, p + 4, quat, f32, b4)
+            _floats(out, q, (0.0, 0.0, 0.0, 0.0), f32, b4)  # repr_offset_q
+            n = finish_frame(
+                out, at, 48, seq, sysid, compid, tm.ATTITUDE_QUATERNION, QUATERNION_EXTRA
+            )
+        else:
+            put_uint(out, p, t_ms, 4)
+            _floats(out, p + 4, att, f32, b4)
+            n = finish_frame(out, at, 28, seq, sysid, compid, tm.ATTITUDE, ATTITUDE_EXTRA)
+        vs[VS_LEN0 + k] = n
+        at += n
+        seq += 1
+    return at
 
 
 class SteadyPeriod:
@@ -173,7 +242,7 @@ class SteadyPeriod:
         self._v: Any = None
         # compiled now (or loaded from the cache), not at the first steady period
         self._accept = entry_for(accept_actuator, (b"", self.vs, self.vals, self.f32, self.b4))
-        self._pack = entry_for(pack_state_frames, self._pack_args())
+        self._pack = entry_for(pack_state_frames, (P_ATT, *self._pack_args()))
         self.taken = 0  # datagrams this path took
 
     def _pack_args(self) -> tuple[Any, ...]:
@@ -192,15 +261,32 @@ class SteadyPeriod:
             return None
         return self.vals.copy()  # the setpoint keeps its own array
 
-    def pack(self, t_ms: int, seq: int) -> tuple[bytes, list[bytes]] | None:
-        """The instant's LOCAL_POSITION_NED and ATTITUDE frames as one datagram and as
-        its two frames, or None (general path)."""
+    def pack(
+        self, mask: int, t_ms: int, seq: int, imu: tuple[int, float, float, float] | None = None
+    ) -> tuple[bytes, list[bytes]] | None:
+        """The instant's streams of ``mask`` (MASKS' values) as one datagram and as its
+        frames, or None (general path). ``imu``: HIGHRES_IMU's time_usec, thrust (N), mass
+        and home altitude, if the mask has it."""
         if not 0 <= t_ms <= T_MS_MAX:
             return None
-        self.vs[VS_T_MS], self.vs[VS_SEQ] = t_ms, seq
-        n = self._pack(*self._pack_args())
+        vs = self.vs
+        vs[VS_T_MS], vs[VS_SEQ] = t_ms, seq
+        if mask & P_IMU:
+            assert imu is not None
+            if not 0 <= imu[0] <= T_US_MAX:
+                return None
+            vs[VS_T_US], vs[VS_THRUST], vs[VS_MASS], vs[VS_HOME_ALT] = imu
+        n = self._pack(mask, *self._pack_args())
         if n == BAIL:
             return None
-        first = int(self.vs[VS_FIRST])
         datagram = self.out[:n].tobytes()
-        return datagram, [datagram[:first], datagram[first:]]
+        if mask == P_LPN | P_ATT:  # the usual instant: two frames
+            first = int(vs[VS_LEN0])
+            return datagram, [datagram[:first], datagram[first:]]
+        frames, at = [], 0
+        for k in range(len(PACKED)):
+            m = int(vs[VS_LEN0 + k])
+            if m:
+                frames.append(datagram[at : at + m])
+                at += m
+        return datagram, frames

@@ -243,9 +243,10 @@ def test_the_in_flight_path_flies_as_the_general_path(tmp_path: Path) -> None:
 
 
 def test_the_packed_frames_are_the_codecs() -> None:
-    """pack_state_frames against telemetry.local_position and attitude packed by MavCodec,
-    for states with NaN, ±inf, -0.0, all zeros (trimmed payloads), and values past
-    float32's range (which the path declines: the codec clamps and counts them)."""
+    """pack_state_frames against telemetry.local_position, highres_imu,
+    attitude_quaternion and attitude packed by MavCodec, every subset of them, for states
+    with NaN, ±inf, -0.0, all zeros (trimmed payloads), and values past float32's range
+    (which the path declines: the codec clamps and counts them)."""
     rng = np.random.default_rng(5)
     codec = MavCodec(1, 1)
 
@@ -258,7 +259,8 @@ def test_the_packed_frames_are_the_codecs() -> None:
     meas = np.zeros(8)
     specials = [math.nan, math.inf, -math.inf, -0.0, 0.0, 1e39, -3.5e38]
     declined = 0
-    for trial in range(400):
+    masks = set()
+    for trial in range(1200):
         Plant.x[:8] = rng.normal(0, 3, 8)
         Plant.hx[:4] = rng.normal(0, 50, 4)
         Plant.dr[:] = rng.normal(0, 0.01, 64)
@@ -268,21 +270,32 @@ def test_the_packed_frames_are_the_codecs() -> None:
         if trial % 9 == 0:
             Plant.x[:8] = Plant.hx[:4] = Plant.dr[:] = 0.0
         t_ms = int(rng.integers(0, 2**32))
-        got = steady.pack(t_ms, codec.seq)
+        t_us = int(rng.integers(0, 2**53))
+        thrust = [0.0, 17.5, float(rng.uniform(0, 40)), 1e40][trial % 4]
+        mass = [1.79, float(rng.uniform(0.5, 3)), 1e-42][trial % 3]
+        home = [0.0, 488.0, float(rng.uniform(-400, 9000)), 5e4][trial % 4]
+        mask = 1 + trial % 15
+        got = steady.pack(mask, t_ms, codec.seq, (t_us, thrust, mass, home))
         measure(Plant.x, Plant.dr, meas)
+        d = tm.attitude_fields(meas)
         msgs = [
             tm.local_position(t_ms, meas.tolist(), Plant.hx[:4].tolist()),
-            tm.attitude(t_ms, tm.attitude_fields(meas)),
+            tm.highres_imu(t_us, d, float(meas[6]), thrust, mass, home),
+            tm.attitude_quaternion(t_ms, d),
+            tm.attitude(t_ms, d),
         ]
-        want = tuple(codec.pack(m) for m in msgs)
+        want = tuple(codec.pack(m) for k, m in enumerate(msgs) if mask & (1 << k))
         if codec.clamped:
             codec.clamped.clear()
             declined += 1
             assert got is None, trial
         else:
             assert got == (b"".join(want), list(want)), trial
-    assert 0 < declined < 100
-    assert steady.pack(2**32, 0) is None  # past time_boot_ms's range: the general path
+            masks.add(mask)
+    assert 0 < declined < 600
+    assert masks == set(sp.MASKS.values())  # every subset packed, not only declined
+    assert steady.pack(sp.P_ATT, 2**32, 0) is None  # past time_boot_ms's range
+    assert steady.pack(sp.P_IMU, 0, 0, (2**53 + 1, 1.0, 1.0, 0.0)) is None  # past exact
 
 
 class _Rig:

@@ -22,7 +22,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numpy as np
+
 from quadmrac_offboard.common.codec import split_frames
+from quadmrac_offboard.common.jit import entry_for, hot
 
 _TS = struct.Struct(">Q")
 _UNCOUNTED: Counter[str] = Counter()  # what is not a frame: the receiver counts it
@@ -34,34 +37,50 @@ def wall_us() -> int:
     return time.time_ns() // 1000
 
 
+# The anchored clock's state (int64 µs): whether the source has given a time yet, the
+# wall time at the source's zero, the source's last time and the last stamp given.
+K_ANCHORED, K_BASE_US, K_LAST_SRC_US, K_LAST_US = range(4)
+
+
+@hot
+def anchored_stamp(st: np.ndarray, t_us: int, wall: int) -> int:
+    """The stamp for the source's time ``t_us`` (``wall``: the wall clock, read only the
+    first time). Compiled: the controller's in-flight path stamps its records with it."""
+    if st[K_ANCHORED] == 0:
+        st[K_BASE_US] = wall - t_us
+        st[K_ANCHORED] = 1
+    elif t_us < st[K_LAST_SRC_US]:  # the clock restarted: go on from the last stamp
+        st[K_BASE_US] = st[K_LAST_US] - t_us
+    st[K_LAST_SRC_US] = t_us
+    stamp = st[K_BASE_US] + t_us
+    if stamp > st[K_LAST_US]:
+        st[K_LAST_US] = stamp
+    return int(st[K_LAST_US])
+
+
 class AnchoredClock:
     """Stamps on another clock: the wall time when ``source`` first gives a time, plus
     that clock's advance since. ``source()`` returns seconds (a simulated clock, a
     vehicle's time since boot) or None while it is not known yet; until then the stamps are
     the wall clock's. They never go back: if the source restarts (a reboot), counting goes
-    on from the last stamp."""
+    on from the last stamp. The state is an array (:attr:`st`, slots K_*), which the
+    controller's in-flight path advances with the same compiled call."""
 
     def __init__(self, source: Callable[[], float | None], name: str) -> None:
         self.source = source
         self.name = name
-        self._base_us: int | None = None
-        self._last_src_us = 0
-        self._last_us = 0
+        self.st = np.zeros(4, dtype=np.int64)
+        self._stamp = entry_for(anchored_stamp, (self.st, 0, 0))
 
     def __call__(self) -> int:
         t = self.source()
+        st = self.st
         if t is None:
             stamp = wall_us()
-        else:
-            t_us = round(t * 1e6)
-            if self._base_us is None:
-                self._base_us = wall_us() - t_us
-            elif t_us < self._last_src_us:  # the clock restarted: go on from the last stamp
-                self._base_us = self._last_us - t_us
-            self._last_src_us = t_us
-            stamp = self._base_us + t_us
-        self._last_us = max(stamp, self._last_us)
-        return self._last_us
+            if stamp > st[K_LAST_US]:
+                st[K_LAST_US] = stamp
+            return int(st[K_LAST_US])
+        return int(self._stamp(st, round(t * 1e6), 0 if st[K_ANCHORED] else wall_us()))
 
 
 FLUSH_S = 0.1  # records are handed to the OS at least this often (wall clock)
@@ -190,26 +209,14 @@ class TlogWriter:
         if n:
             self._wrote(n, ts)
 
-    def write_answered(
-        self, t_us: int, data: bytes, spans: list[int], answer: bytes, t_answer: int
-    ) -> None:
-        """A datagram's frames (``spans``: start, end, start, end...) stamped ``t_us`` and
-        the frame that answered it (if any) stamped ``t_answer``: what write_datagram()
-        and write() write, in one call, for the in-flight path."""
-        if self._fh is None or not spans:
+    def append_records(self, records: memoryview, n: int, last_ts: int) -> None:
+        """``n`` whole records (stamp and frame each, the last stamped ``last_ts``): what
+        the controller's in-flight path wrote for a datagram and its answer
+        (offboard/period_kernel.py), as write_datagram() and write() would have."""
+        if self._fh is None or not n:
             return
-        stamp = _TS.pack(t_us)
-        buf = self._buf
-        for k in range(0, len(spans), 2):
-            buf += stamp
-            buf += data[spans[k] : spans[k + 1]]
-        n = len(spans) // 2
-        if answer:
-            buf += _TS.pack(t_answer)
-            buf += answer
-            self._wrote(n + 1, t_answer)
-        else:
-            self._wrote(n, t_us)
+        self._buf += records
+        self._wrote(n, last_ts)
 
     def hold(self) -> None:
         """No block goes to the OS until :meth:`release` (the records of one input and

@@ -104,7 +104,8 @@ class FlyApp:
         # The in-flight path (offboard/fast_period.py): steady flight in one compiled call
         # per datagram; off (``fast=False``) the general path takes every datagram, as it
         # does on a signed link (whose frames need their signatures checked).
-        self.fast = FastPeriod(self.session) if fast and signing is None else None
+        clock = vehicle_clock.st if self.tlog is not None else None
+        self.fast = FastPeriod(self.session, clock) if fast and signing is None else None
         self.tlog_path = str(tlog) if tlog else None
         # With a fault profile, the link faults act on this socket (in-process injection).
         udp = self.link.kind in ("udpin", "udpout")
@@ -160,8 +161,6 @@ class FlyApp:
         less what cannot happen in steady flight: no event, no end, no earlier deadline
         (the armed timer stays; it fires, finds nothing due and re-arms)."""
         t_in = time.perf_counter()
-        tlog = self.tlog
-        stamp = tlog.clock() if tlog is not None else 0  # before the vehicle's time moves
         fast = self.fast
         assert fast is not None
         codec = self.codec
@@ -181,10 +180,9 @@ class FlyApp:
                 self._fly_t0 = t_in
             self._fly_t1 = t_out
             self._fly_vt = fast.t
-        else:
-            frame = b""
-        if tlog is not None:
-            tlog.write_answered(stamp, data, fast.spans_list(), frame, tlog.clock() if frame else 0)
+        if fast.n_records:  # the datagram's and the answer's, stamped by the kernel
+            assert self.tlog is not None
+            self.tlog.append_records(fast.records, fast.n_records, fast.last_stamp)
         if self.session.gcs.outbox:
             self._send_gcs()
         if self._bar is not None:

@@ -29,10 +29,19 @@ from quadmrac_offboard.offboard.signals import N_LIMITS
 class FastPeriod:
     """The kernel's arrays for one session; :meth:`run` per datagram."""
 
-    def __init__(self, session: FlightSession):
+    def __init__(self, session: FlightSession, clock: np.ndarray | None = None):
+        """``clock``: the tlog's anchored clock's state (common/tlog.py: AnchoredClock.st)
+        if the flight writes one: the kernel then writes the tlog's records."""
         self.s = session
         o = session.o
         fs = self.fs = np.zeros(pk.N_FS)
+        fs[pk.F_TLOG] = 1.0 if clock is not None else 0.0
+        self.clk = clock if clock is not None else np.zeros(4, dtype=np.int64)
+        self.tl = np.zeros(pk.TL_MAX, dtype=np.uint8)
+        self._tl = self.tl.data  # a memoryview: its slices are what the tlog appends
+        self.records: memoryview = self._tl[:0]  # the last datagram's tlog records
+        self.n_records = 0
+        self.last_stamp = 0
         fs[pk.F_DURATION] = session.duration_s
         fs[pk.F_DT_MIN], fs[pk.F_DT_MAX] = o.dt_min_s, o.dt_max_s
         fs[pk.F_HB_PERIOD], fs[pk.F_TIME_JUMP] = HEARTBEAT_PERIOD_S, TIME_JUMP_S
@@ -89,6 +98,10 @@ class FastPeriod:
             self.scratch,
             self.spans,
             self.out,
+            s.flight_rate.st,
+            s.flight_rate.ring,
+            self.clk,
+            self.tl,
         )
         self._from = (ctrl, rec, enc, block)
         self._call = entry_for(pk.fly_period, (b"", self.wanted, fs, *self._args))
@@ -109,13 +122,8 @@ class FastPeriod:
             self._bind(block)
         fs = self.fs
         assert s.t0 is not None and s.t_prev is not None  # in_steady_flight
-        fs[pk.F_VT] = s.vt
-        fs[pk.F_T0] = s.t0
-        fs[pk.F_T_PREV] = s.t_prev
-        fs[pk.F_LAST_HB_VT] = s.last_hb_vt
-        fs[pk.F_Z_UP] = s.z_up
-        fs[pk.F_VZ_UP] = s.vz_up
-        fs[pk.F_ROW] = row
+        # the slots F_VT to F_ROW, in one assignment
+        fs[: pk.F_ROW + 1] = (s.vt, s.t0, s.t_prev, s.last_hb_vt, s.z_up, s.vz_up, row)
         fs[pk.F_SEQ] = seq
         size = self._call(data, self.wanted, fs, *self._args)
         if size == pk.BAIL:
@@ -126,12 +134,11 @@ class FastPeriod:
         self.skipped = int(v[pk.F_SKIPPED])
         if v[pk.F_ALT]:
             s.altitude_from(v[pk.F_Z_UP], v[pk.F_VZ_UP])
+        self.n_records = n = int(v[pk.F_TL_RECORDS]) if v[pk.F_TLOG] else 0
+        if n:
+            self.records = self._tl[: int(v[pk.F_TL_BYTES])]
+            self.last_stamp = int(v[pk.F_TL_STAMP])
         if size:
             self.t = v[pk.F_T]
             s.stepped(wall, v[pk.F_VT], v[pk.F_DT], self.fields, int(v[pk.F_T_MS]))
         return size
-
-    def spans_list(self) -> list[int]:
-        """start, end, start, end... of the last datagram's frames."""
-        n = int(self.fs[pk.F_SPANS])
-        return self.spans[: 2 * n].tolist()

@@ -27,10 +27,12 @@ from quadmrac_offboard.common.codec import HEADER_V2, IFLAG_SIGNED, SIGNATURE_LE
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
 from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, get_uint, put_uint
+from quadmrac_offboard.common.tlog import K_ANCHORED, anchored_stamp
 from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
 from quadmrac_offboard.control.reference import N_R, command_at
 from quadmrac_offboard.control.step import control_step_into
 from quadmrac_offboard.offboard.flight_record import _sample_into
+from quadmrac_offboard.offboard.rate import rate_add
 from quadmrac_offboard.offboard.signals import OUT_ACTUATOR, setpoint_fields
 
 BAIL = -1  # not this path's datagram: nothing was changed
@@ -78,8 +80,13 @@ ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = _ATT_SP.id, _ATT_SP.crc_extra
     F_SPANS,  # frames in the datagram (their (start, end) in ``spans``)
     F_ALT,  # 1: LOCAL_POSITION_NED gave the altitude
     F_T_MS,  # the setpoint's time (ms)
-) = range(27)
-N_FS = 27
+    F_TLOG,  # read: 1 to stamp and record the datagram and its answer for the tlog
+    F_TL_BYTES,  # written: the records' bytes in ``tl``, how many, the last one's stamp
+    F_TL_RECORDS,
+    F_TL_STAMP,
+) = range(31)
+N_FS = 31
+TL_MAX = 4096  # the tlog records' buffer: a longer datagram is the general path's
 
 
 @hot
@@ -87,6 +94,19 @@ def _payload(data: bytes, i: int, mlen: int, scratch: np.ndarray) -> None:
     """A 28-byte payload into ``scratch``, zero-extended (MAVLink 2 trims trailing zeros)."""
     for k in range(32):
         scratch[k] = data[i + HEADER_V2 + k] if k < mlen else 0
+
+
+@hot
+def _record(tl: np.ndarray, p: int, stamp: int, src: bytes | np.ndarray, a: int, b: int) -> int:
+    """One tlog record at ``tl[p]``: the 8-byte big-endian stamp, then ``src[a:b]``
+    (common/tlog.py's layout); the offset after it."""
+    for k in range(8):
+        tl[p + k] = (stamp >> (56 - 8 * k)) & 0xFF
+    p += 8
+    for k in range(a, b):
+        tl[p] = src[k]
+        p += 1
+    return p
 
 
 @hot
@@ -146,10 +166,21 @@ def fly_period(
     scratch: np.ndarray,
     spans: np.ndarray,
     out: np.ndarray,
+    rate: np.ndarray,
+    ring: np.ndarray,
+    clk: np.ndarray,
+    tl: np.ndarray,
 ) -> int:
     """One datagram of the flight: BAIL, or the length of the setpoint frame written to
-    ``out`` (0: no ATTITUDE in it, nothing to answer). See the module docstring."""
+    ``out`` (0: no ATTITUDE in it, nothing to answer). See the module docstring. Besides:
+    the sample counted in the flight's rate meter (``rate``, ``ring``: offboard/rate.py),
+    and with F_TLOG the tlog's records of the datagram and the answer in ``tl``, stamped
+    on the anchored clock ``clk`` (common/tlog.py) before and after the step."""
     n = len(data)
+    tlog = fs[F_TLOG] != 0.0
+    if tlog and (clk[K_ANCHORED] == 0 or n + 8 * MAX_SPANS + 8 + FRAME_MAX > tl.size):
+        return BAIL  # the clock is not on the vehicle's time yet, or a long datagram
+    vt_in = fs[F_VT]
     i = 0
     nspan = 0
     rx = 0
@@ -243,8 +274,22 @@ def fly_period(
         fs[F_DT] = dt
         fs[F_T] = t
         fs[F_T_MS] = t_ms
+        rate_add(rate, ring, vt)
     else:
         size = 0
+    if tlog:  # stamped as the adapter's clock() before the datagram and after the step
+        stamp = anchored_stamp(clk, int(np.rint(vt_in * 1e6)), 0)
+        at = 0
+        for k in range(nspan):
+            at = _record(tl, at, stamp, data, spans[2 * k], spans[2 * k + 1])
+        records = nspan
+        if size:
+            stamp = anchored_stamp(clk, int(np.rint(fs[F_VT] * 1e6)), 0)
+            at = _record(tl, at, stamp, out, 0, size)
+            records += 1
+        fs[F_TL_BYTES] = at
+        fs[F_TL_RECORDS] = records
+        fs[F_TL_STAMP] = stamp
     fs[F_Z_UP], fs[F_VZ_UP] = z, vz
     fs[F_ALT] = got_alt
     fs[F_RX] = rx

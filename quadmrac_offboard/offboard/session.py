@@ -485,7 +485,8 @@ class FlightSession:
     def stepped(self, wall: float, vt: float, dt: float, fields: np.ndarray, t_ms: int) -> None:
         """The in-flight path stepped on a sample at vehicle time ``vt`` (its setpoint:
         ``fields`` at ``t_ms``, the message built only if it is asked for): what
-        _on_attitude, _fly and _step do besides the compiled work."""
+        _on_attitude, _fly and _step do besides the compiled work (which also counted
+        the sample in ``flight_rate``)."""
         self.last_att_wall = wall
         self.advanced_wall = wall
         self.vt = vt
@@ -493,7 +494,6 @@ class FlightSession:
         self.gcs.h_s = dt
         self.gcs.diagnostics_due(vt)
         self._setpoint_fields = (fields, t_ms)
-        self.flight_rate.add(vt)
         self.record.row_written()
 
     def _on_heartbeat(self, f: Frame, wall: float, out: list[Any]) -> None:
