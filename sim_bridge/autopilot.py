@@ -279,9 +279,10 @@ class Autopilot:
         sp[TS_VEL : TS_VEL + 3] = 0.0
         return sp
 
-    def advance(self, n_steps: int) -> bool:
-        """Run ``n_steps`` physics steps, emitting telemetry at its instants. False if the
-        plant's state blew up (the vehicle then reports a crash and disarms)."""
+    def advance(self, n_steps: int, emit_end: bool = True) -> bool:
+        """Run ``n_steps`` physics steps, emitting telemetry at its instants (at the last
+        one only with ``emit_end``). False if the plant's state blew up (the vehicle then
+        reports a crash and disarms)."""
         end = self.steps + n_steps
         ok = True
         while self.steps < end:
@@ -308,16 +309,17 @@ class Autopilot:
             self._supervise(m * self.dt)
             if ticking and self.steps % self.nav_every == 0:
                 self.navigation.tick()
-            self._emit_due()
+            if emit_end or self.steps < end:
+                self._emit_due()
         return ok
 
-    def steady_flight(self, n: int) -> bool:
-        """Whether an actuator setpoint now would advance the next ``n`` steps as
+    def steady_flight(self) -> bool:
+        """Whether an actuator setpoint now would advance the next stretch as
         :meth:`fly_steady` does (the vehicle's in-flight path, sim_bridge/steady_period.py):
         armed in OFFBOARD on actuator setpoints, the last one from an earlier instant; no
         fault profile, injected failure, navigation, mission upload or parameter
-        broadcast pending; no stream due within the stretch. What advance()
-        and _emit_due() would do beyond that is then none of their branches."""
+        broadcast pending. What advance() and _emit_due() would do beyond that is then
+        none of their branches."""
         inj = self.injected
         sp = self.offboard_sp
         if not self.armed or self.terminated or self.mode != modes.OFFBOARD_MODE:
@@ -330,18 +332,21 @@ class Autopilot:
             return False
         if self._params_untransmitted:
             return False
-        if self.navigation.navigating() or self.missions.upload is not None:
-            return False
-        steps = self.steps
-        return all(s.quiet_within(steps, steps + n) for s in self.links)
+        return not (self.navigation.navigating() or self.missions.upload is not None)
 
     def fly_steady(self, values: np.ndarray, n: int) -> list[list[int]]:
         """The accepted actuator setpoint ``values`` handled, then ``n`` steps advanced,
         under :meth:`steady_flight`: the calls handle() and advance() make in that case,
         in their order. The streams due at the end are returned per link, not built (the
-        caller packs them, or queues them with :meth:`queue_streams`)."""
+        caller packs them, or queues them with :meth:`queue_streams`). A stretch with a
+        stream due within it (a ground station's, off the control period's grid) is
+        advance()'s, which queues those."""
         self.handled[STEADY_SETPOINT_NAME] += 1
         self._setpoint(SP_ACTUATOR, values)
+        steps = self.steps
+        if not all(s.quiet_within(steps, steps + n) for s in self.links):
+            self.advance(n, emit_end=False)
+            return [s.due(self.steps) for s in self.links]
         self._last_kind = SP_ACTUATOR
         if not self.plant.step(SP_ACTUATOR, self.offboard_sp.values, n):
             self._crash()

@@ -200,8 +200,9 @@ class SimServer:
         # actuator setpoints through two compiled calls per period; off (``steady=False``)
         # the general path takes every datagram, as it does on a signed link (whose
         # frames need their signatures checked) and with another plant than the paper's.
+        clock_state = sim_clock.st if self.tlog is not None and clock == "lockstep" else None
         self.steady = (
-            SteadyPeriod(cfg.vehicle.sysid, cfg.vehicle.compid, self.plant)
+            SteadyPeriod(cfg.vehicle.sysid, cfg.vehicle.compid, self.plant, clock_state)
             if steady
             and clock == "lockstep"
             and signing is None
@@ -325,7 +326,7 @@ class SimServer:
             or ap.outbox
             or ap.gcs_outbox
             or self._finished()
-            or not ap.steady_flight(self.period_steps)
+            or not ap.steady_flight()
         ):
             return False
         values = self.steady.accept(data, ap.v)
@@ -344,32 +345,36 @@ class SimServer:
         # silent subscribers and counts those over the limit, per datagram)
         self.onboard_peers.is_target(addr, now)
         self.stats.rx_frames += 1
-        self._last_setpoint_wall = time.monotonic()
+        self._last_setpoint_wall = now
         due = ap.fly_steady(values, self.period_steps)
         self.stats.advances += 1
         self._last_advance = time.monotonic()
-        packed = None
+        datagram = None
         mask = MASKS.get(tuple(due[LINK_ONBOARD]), 0) if not ap.outbox else 0
         if mask:
             imu = None
             if mask & P_IMU:  # what telemetry.highres_imu is given
                 imu = (ap.t_us(), ap.plant.thrust_n(), ap.params.value("SIM_MASS"), ap.v.home_alt_m)
-            packed = self.steady.pack(mask, ap.t_ms(), self.codec.seq, imu)
-        if packed is None:
+            datagram = self.steady.pack(mask, ap.now, ap.t_ms(), self.codec.seq, imu)
+        if datagram is None:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
         else:  # the instant's estimate as make_message(ATTITUDE) would have left it
             ap.reports.adopt(self.steady.meas, self.steady.plant.hx)
             ap.reports.note_truth()
         for link in range(1, len(due)):
-            ap.queue_streams(link, due[link])
-        if packed is not None:
-            datagram, frames = packed
-            for f in frames:
-                self.codec.count_sent(f)
-            self.stats.tx_frames += len(frames)
-            self._send_batches([(LINK_ONBOARD, None, datagram, frames)])
-        if ap.outbox or ap.gcs_outbox:
-            self.flush()
+            if due[link]:
+                ap.queue_streams(link, due[link])
+        batches: list[tuple[int, Addr | None, bytes, list[bytes]]] = []
+        if datagram is not None:
+            n = self.steady.n_frames
+            self.codec.count_sent_many(n, len(datagram))
+            self.stats.tx_frames += n
+            if self.tlog is not None:  # the frames' records, as _send_batches writes them
+                self.tlog.append_records(self.steady.records, n, self.steady.last_stamp)
+            batches.append((LINK_ONBOARD, None, datagram, []))
+        if ap.outbox or ap.gcs_outbox:  # with the packed one: one send, as flush()'s
+            batches += self._pack_batches()
+        self._send_batches(batches)
         if self._finished():
             self._done.set()
         return True

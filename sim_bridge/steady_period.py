@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from quadmrac_offboard.common.codec import HEADER_V2, STX_V2
 from quadmrac_offboard.common.jit import entry_for, hot
 from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, get_uint, put_f32, put_uint
+from quadmrac_offboard.common.tlog import K_ANCHORED, anchored_stamp, put_record
 from sim_bridge import telemetry as tm
 from sim_bridge.disturbances import measure
 
@@ -50,8 +51,10 @@ MASKS = {
     tuple(mid for k, mid in enumerate(PACKED) if mask & (1 << k)): mask
     for mask in range(1, 1 << len(PACKED))
 }
+MASK_FRAMES = {mask: bin(mask).count("1") for mask in MASKS.values()}
 PAYLOADS = (28, 63, 48, 28)  # their payloads' lengths, untrimmed
 FRAMES_MAX = sum(PAYLOADS) + len(PACKED) * (HEADER_V2 + 2)
+RECORDS_MAX = FRAMES_MAX + 8 * len(PACKED)  # the frames' tlog records
 T_MS_MAX = 2**32 - 1  # time_boot_ms is uint32
 T_US_MAX = 2**53  # time_usec is carried in the float64 row: exact up to here (285 years)
 
@@ -69,12 +72,16 @@ T_US_MAX = 2**53  # time_usec is carried in the float64 row: exact up to here (2
     VS_THRUST,  # HIGHRES_IMU's (telemetry.highres_imu)
     VS_MASS,
     VS_HOME_ALT,
+    VS_TLOG,  # 1: the frames' tlog records too, stamped on the anchored clock at VS_NOW
+    VS_NOW,  # the vehicle's time (s): the tlog clock's source (SimServer's sim_clock)
     VS_LEN0,  # written: the frames' lengths, in PACKED's order (0: not packed)
     VS_LEN1,
     VS_LEN2,
     VS_LEN3,
-) = range(16)
-N_VS = 16
+    VS_TL_BYTES,  # written: the records' bytes in ``tl``, and their stamp
+    VS_TL_STAMP,
+) = range(20)
+N_VS = 20
 
 
 @hot
@@ -154,12 +161,18 @@ def pack_state_frames(
     out: np.ndarray,
     f32: np.ndarray,
     b4: np.ndarray,
+    clk: np.ndarray,
+    tl: np.ndarray,
 ) -> int:
     """The streams of ``mask`` (P_* bits) of the plant's present state into ``out``, in
     PACKED's order, as telemetry.local_position, highres_imu, attitude_quaternion and
     attitude give them and MavCodec packs them (sequence numbers from VS_SEQ on): their
     total length, each one's in VS_LEN*; BAIL if a value does not fit a float32 (the
-    general path clamps and counts it)."""
+    general path clamps and counts it). With VS_TLOG, a tlog record of each frame in
+    ``tl`` (common/tlog.py), stamped as the server's clock() would stamp them."""
+    tlog = vs[VS_TLOG] != 0.0
+    if tlog and clk[K_ANCHORED] == 0:
+        return BAIL
     measure(x, dr, meas)
     d = tm.attitude_fields(meas)
     gyro = (d[tm.AF_P], d[tm.AF_Q], d[tm.AF_R])
@@ -222,18 +235,37 @@ def pack_state_frames(
         vs[VS_LEN0 + k] = n
         at += n
         seq += 1
+    if tlog:
+        stamp = anchored_stamp(clk, int(np.rint(vs[VS_NOW] * 1e6)), 0)
+        q = 0
+        start = 0
+        for k in range(4):
+            n = int(vs[VS_LEN0 + k])
+            if n:
+                q = put_record(tl, q, stamp, out, start, start + n)
+                start += n
+        vs[VS_TL_BYTES] = q
+        vs[VS_TL_STAMP] = stamp
     return at
 
 
 class SteadyPeriod:
     """The compiled calls' arrays for one vehicle link, and the calls through their
     compiled entry points (common/jit.py: the dispatcher's matching of argument types
-    skipped; every argument here keeps its type)."""
+    skipped; every argument here keeps its type). ``clock``: the tlog's anchored clock's
+    state (common/tlog.py: AnchoredClock.st), if the vehicle writes one: the packer then
+    writes the frames' records too."""
 
-    def __init__(self, sysid: int, compid: int, plant: Any) -> None:
+    def __init__(
+        self, sysid: int, compid: int, plant: Any, clock: np.ndarray | None = None
+    ) -> None:
         self.plant = plant
         self.vs = np.zeros(N_VS)
         self.vs[VS_SYSID], self.vs[VS_COMPID] = sysid, compid
+        self.vs[VS_TLOG] = 1.0 if clock is not None else 0.0
+        self.clk = clock if clock is not None else np.zeros(4, dtype=np.int64)
+        self.tl = np.zeros(RECORDS_MAX, dtype=np.uint8)
+        self._tl = self.tl.data  # a memoryview: its slices are what the tlog appends
         self.vals = np.zeros(4)
         self.meas = np.zeros(8)
         self.out = np.zeros(FRAMES_MAX, dtype=np.uint8)
@@ -244,10 +276,13 @@ class SteadyPeriod:
         self._accept = entry_for(accept_actuator, (b"", self.vs, self.vals, self.f32, self.b4))
         self._pack = entry_for(pack_state_frames, (P_ATT, *self._pack_args()))
         self.taken = 0  # datagrams this path took
+        self.n_frames = 0  # the last packed datagram's frames
+        self.records: memoryview = self._tl[:0]  # ... and their tlog records
+        self.last_stamp = 0
 
     def _pack_args(self) -> tuple[Any, ...]:
         p = self.plant
-        return (p.x, p.dr, self.meas, p.hx, self.vs, self.out, self.f32, self.b4)
+        return (p.x, p.dr, self.meas, p.hx, self.vs, self.out, self.f32, self.b4, self.clk, self.tl)
 
     def accept(self, data: bytes, v: Any) -> np.ndarray | None:
         """The setpoint [F, τx, τy, τz] of ``data`` if it is one this path takes (``v``:
@@ -262,15 +297,22 @@ class SteadyPeriod:
         return self.vals.copy()  # the setpoint keeps its own array
 
     def pack(
-        self, mask: int, t_ms: int, seq: int, imu: tuple[int, float, float, float] | None = None
-    ) -> tuple[bytes, list[bytes]] | None:
-        """The instant's streams of ``mask`` (MASKS' values) as one datagram and as its
-        frames, or None (general path). ``imu``: HIGHRES_IMU's time_usec, thrust (N), mass
-        and home altitude, if the mask has it."""
+        self,
+        mask: int,
+        now: float,
+        t_ms: int,
+        seq: int,
+        imu: tuple[int, float, float, float] | None = None,
+    ) -> bytes | None:
+        """The instant's streams of ``mask`` (MASKS' values) as one datagram (its frames:
+        :meth:`frames`, their count :attr:`n_frames`, their tlog records :attr:`records`),
+        or None (general path). ``now``: the vehicle's time (s), the tlog clock's source;
+        ``imu``: HIGHRES_IMU's time_usec, thrust (N), mass and home altitude, if the mask
+        has it."""
         if not 0 <= t_ms <= T_MS_MAX:
             return None
         vs = self.vs
-        vs[VS_T_MS], vs[VS_SEQ] = t_ms, seq
+        vs[VS_T_MS], vs[VS_SEQ], vs[VS_NOW] = t_ms, seq, now
         if mask & P_IMU:
             assert imu is not None
             if not 0 <= imu[0] <= T_US_MAX:
@@ -279,14 +321,18 @@ class SteadyPeriod:
         n = self._pack(mask, *self._pack_args())
         if n == BAIL:
             return None
-        datagram = self.out[:n].tobytes()
-        if mask == P_LPN | P_ATT:  # the usual instant: two frames
-            first = int(vs[VS_LEN0])
-            return datagram, [datagram[:first], datagram[first:]]
-        frames, at = [], 0
+        self.n_frames = MASK_FRAMES[mask]
+        if vs[VS_TLOG]:
+            self.records = self._tl[: int(vs[VS_TL_BYTES])]
+            self.last_stamp = int(vs[VS_TL_STAMP])
+        return self.out[:n].tobytes()
+
+    def frames(self) -> list[bytes]:
+        """The last packed datagram's frames, one by one."""
+        out, at = [], 0
         for k in range(len(PACKED)):
-            m = int(vs[VS_LEN0 + k])
+            m = int(self.vs[VS_LEN0 + k])
             if m:
-                frames.append(datagram[at : at + m])
+                out.append(self.out[at : at + m].tobytes())
                 at += m
-        return datagram, frames
+        return out

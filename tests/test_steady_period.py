@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from quadmrac_offboard.common.codec import MavCodec
 from quadmrac_offboard.common.config import ExperimentConfig, bundled_config_path, load_config
+from quadmrac_offboard.common.tlog import K_LAST_US, AnchoredClock
 from quadmrac_offboard.common.udp import free_udp_port
 from sim_bridge import steady_period as sp
 from sim_bridge import telemetry as tm
@@ -255,7 +256,11 @@ def test_the_packed_frames_are_the_codecs() -> None:
         dr = np.zeros(64)
         hx = np.zeros(8)
 
-    steady = sp.SteadyPeriod(1, 1, Plant)
+    now = [0.0]
+    clock = AnchoredClock(lambda: now[0], "the vehicle's")
+    clock()  # anchored, as the server's first tlog record anchors it
+    steady = sp.SteadyPeriod(1, 1, Plant, clock.st)
+    twin = AnchoredClock(lambda: now[0], "the same, for the records' expected stamps")
     meas = np.zeros(8)
     specials = [math.nan, math.inf, -math.inf, -0.0, 0.0, 1e39, -3.5e38]
     declined = 0
@@ -275,7 +280,9 @@ def test_the_packed_frames_are_the_codecs() -> None:
         mass = [1.79, float(rng.uniform(0.5, 3)), 1e-42][trial % 3]
         home = [0.0, 488.0, float(rng.uniform(-400, 9000)), 5e4][trial % 4]
         mask = 1 + trial % 15
-        got = steady.pack(mask, t_ms, codec.seq, (t_us, thrust, mass, home))
+        now[0] = trial * 0.004 if trial % 50 else 0.5 * trial  # and jumps, and back
+        twin.st[:] = clock.st
+        got = steady.pack(mask, now[0], t_ms, codec.seq, (t_us, thrust, mass, home))
         measure(Plant.x, Plant.dr, meas)
         d = tm.attitude_fields(meas)
         msgs = [
@@ -290,12 +297,18 @@ def test_the_packed_frames_are_the_codecs() -> None:
             declined += 1
             assert got is None, trial
         else:
-            assert got == (b"".join(want), list(want)), trial
+            assert got == b"".join(want), trial
+            assert steady.frames() == list(want) and steady.n_frames == len(want)
+            stamp = struct.pack(">Q", twin())  # what TlogWriter.write() stamps them
+            assert bytes(steady.records) == b"".join(stamp + f for f in want), trial
+            assert steady.last_stamp == twin.st[K_LAST_US]
             masks.add(mask)
     assert 0 < declined < 600
     assert masks == set(sp.MASKS.values())  # every subset packed, not only declined
-    assert steady.pack(sp.P_ATT, 2**32, 0) is None  # past time_boot_ms's range
-    assert steady.pack(sp.P_IMU, 0, 0, (2**53 + 1, 1.0, 1.0, 0.0)) is None  # past exact
+    assert steady.pack(sp.P_ATT, 0.0, 2**32, 0) is None  # past time_boot_ms's range
+    assert steady.pack(sp.P_IMU, 0.0, 0, 0, (2**53 + 1, 1.0, 1.0, 0.0)) is None  # past exact
+    idle = sp.SteadyPeriod(1, 1, Plant, AnchoredClock(lambda: 0.0, "never read").st)
+    assert idle.pack(sp.P_ATT, 0.0, 0, 0) is None  # the clock not anchored yet: general
 
 
 class _Rig:

@@ -373,9 +373,14 @@ class MavCodec:
 
     def count_sent(self, frame: bytes) -> None:
         """A frame packed elsewhere with :attr:`seq` (the in-flight path's) went out."""
-        self._tx.seq = (self._tx.seq + 1) % 256
-        self.tx_frames += 1
-        self.tx_bytes += len(frame)
+        self.count_sent_many(1, len(frame))
+
+    def count_sent_many(self, n: int, nbytes: int) -> None:
+        """``n`` frames of ``nbytes`` in all, packed elsewhere with the sequence numbers
+        from :attr:`seq` on, went out."""
+        self._tx.seq = (self._tx.seq + n) % 256
+        self.tx_frames += n
+        self.tx_bytes += nbytes
 
     def split(self, data: bytes | bytearray) -> list[tuple[int, int]]:
         """The (start, end) of the frames in ``data``; what is not a frame is counted."""

@@ -58,6 +58,19 @@ def anchored_stamp(st: np.ndarray, t_us: int, wall: int) -> int:
     return int(st[K_LAST_US])
 
 
+@hot
+def put_record(tl: np.ndarray, at: int, stamp: int, src: bytes | np.ndarray, a: int, b: int) -> int:
+    """One record at ``tl[at]``: the 8-byte big-endian stamp, then ``src[a:b]``; the
+    offset after it. Compiled: the in-flight paths write their records with it."""
+    for k in range(8):
+        tl[at + k] = (stamp >> (56 - 8 * k)) & 0xFF
+    at += 8
+    for k in range(a, b):
+        tl[at] = src[k]
+        at += 1
+    return at
+
+
 class AnchoredClock:
     """Stamps on another clock: the wall time when ``source`` first gives a time, plus
     that clock's advance since. ``source()`` returns seconds (a simulated clock, a

@@ -27,7 +27,7 @@ from quadmrac_offboard.common.codec import HEADER_V2, IFLAG_SIGNED, SIGNATURE_LE
 from quadmrac_offboard.common.jit import hot
 from quadmrac_offboard.common.kinematics import body_to_euler_rates
 from quadmrac_offboard.common.mav_pack import crc_ok, finish_frame, get_uint, put_uint
-from quadmrac_offboard.common.tlog import K_ANCHORED, anchored_stamp
+from quadmrac_offboard.common.tlog import K_ANCHORED, anchored_stamp, put_record
 from quadmrac_offboard.control.layout import C_FREEZE, S_INIT
 from quadmrac_offboard.control.reference import N_R, command_at
 from quadmrac_offboard.control.step import control_step_into
@@ -94,19 +94,6 @@ def _payload(data: bytes, i: int, mlen: int, scratch: np.ndarray) -> None:
     """A 28-byte payload into ``scratch``, zero-extended (MAVLink 2 trims trailing zeros)."""
     for k in range(32):
         scratch[k] = data[i + HEADER_V2 + k] if k < mlen else 0
-
-
-@hot
-def _record(tl: np.ndarray, p: int, stamp: int, src: bytes | np.ndarray, a: int, b: int) -> int:
-    """One tlog record at ``tl[p]``: the 8-byte big-endian stamp, then ``src[a:b]``
-    (common/tlog.py's layout); the offset after it."""
-    for k in range(8):
-        tl[p + k] = (stamp >> (56 - 8 * k)) & 0xFF
-    p += 8
-    for k in range(a, b):
-        tl[p] = src[k]
-        p += 1
-    return p
 
 
 @hot
@@ -281,11 +268,11 @@ def fly_period(
         stamp = anchored_stamp(clk, int(np.rint(vt_in * 1e6)), 0)
         at = 0
         for k in range(nspan):
-            at = _record(tl, at, stamp, data, spans[2 * k], spans[2 * k + 1])
+            at = put_record(tl, at, stamp, data, spans[2 * k], spans[2 * k + 1])
         records = nspan
         if size:
             stamp = anchored_stamp(clk, int(np.rint(fs[F_VT] * 1e6)), 0)
-            at = _record(tl, at, stamp, out, 0, size)
+            at = put_record(tl, at, stamp, out, 0, size)
             records += 1
         fs[F_TL_BYTES] = at
         fs[F_TL_RECORDS] = records
