@@ -187,11 +187,11 @@ def test_a_stopped_clock_is_an_error() -> None:
     calls = [0]
     real = server.ap.advance
 
-    def advance(n_steps: int) -> bool:
+    def advance(n_steps: int, emit_end: bool = True) -> bool:
         calls[0] += 1
         if calls[0] > 50:
             raise ValueError("a value the wire cannot hold")
-        return real(n_steps)
+        return real(n_steps, emit_end)
 
     server.ap.advance = advance  # type: ignore[method-assign]
     with pytest.raises(RuntimeError, match="clock stopped"):

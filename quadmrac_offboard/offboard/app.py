@@ -171,7 +171,7 @@ class FlyApp:
         self.rx += fast.rx
         if size:
             frame = fast.out[:size].tobytes()
-            codec.count_sent(frame)
+            codec.count_sent_many(1, size)
             self.tx += 1
             self._to_vehicle(frame)
             t_out = time.perf_counter()

@@ -122,9 +122,8 @@ class FastPeriod:
             self._bind(block)
         fs = self.fs
         assert s.t0 is not None and s.t_prev is not None  # in_steady_flight
-        # the slots F_VT to F_ROW, in one assignment
-        fs[: pk.F_ROW + 1] = (s.vt, s.t0, s.t_prev, s.last_hb_vt, s.z_up, s.vz_up, row)
-        fs[pk.F_SEQ] = seq
+        # the slots F_VT to F_SEQ, in one assignment
+        fs[: pk.F_SEQ + 1] = (s.vt, s.t0, s.t_prev, s.last_hb_vt, s.z_up, s.vz_up, row, seq)
         size = self._call(data, self.wanted, fs, *self._args)
         if size == pk.BAIL:
             return size

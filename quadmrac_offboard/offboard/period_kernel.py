@@ -59,6 +59,7 @@ ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = _ATT_SP.id, _ATT_SP.crc_extra
     F_Z_UP,  # altitude and climb rate (z up) from LOCAL_POSITION_NED
     F_VZ_UP,
     F_ROW,  # the trace block's next row
+    F_SEQ,  # our next sequence number
     F_DURATION,
     F_DT_MIN,
     F_DT_MAX,
@@ -69,7 +70,6 @@ ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = _ATT_SP.id, _ATT_SP.crc_extra
     F_TARGET_COMP,
     F_SYSID,  # ours
     F_COMPID,
-    F_SEQ,  # our next sequence number
     F_KIND,  # signals.OUT_*
     F_MASK,  # SET_ATTITUDE_TARGET's type_mask
     # written
