@@ -344,9 +344,10 @@ class Autopilot:
         self.handled[STEADY_SETPOINT_NAME] += 1
         self._setpoint(SP_ACTUATOR, values)
         steps = self.steps
-        if not all(s.quiet_within(steps, steps + n) for s in self.links):
-            self.advance(n, emit_end=False)
-            return [s.due(self.steps) for s in self.links]
+        for s in self.links:
+            if not s.quiet_within(steps, steps + n):
+                self.advance(n, emit_end=False)
+                return [s.due(self.steps) for s in self.links]
         self._last_kind = SP_ACTUATOR
         if not self.plant.step(SP_ACTUATOR, self.offboard_sp.values, n):
             self._crash()
