@@ -8,13 +8,15 @@ temporary directory, as `quadmrac demo` runs the vehicle) takes one client's act
 setpoints, each handed to its ``_receive`` as the socket would hand it, in one process:
 its sends are kept, not put on a socket, so the figure is the vehicle's own work per
 period (decode, handle, one period's physics, supervision, the period's telemetry packed,
-the tlog and truth rows), not the system calls or the other process. The client arms the
+the tlog and truth rows), not the system calls or the other process; and the thread's
+CPU time over all the periods, per period (the mean: the periods the path leaves to the
+general path, or splits, count in it as they count in a flight's speed). The client arms the
 vehicle in OFFBOARD and then climbs slowly, so the flight stays in the air (armed) for
 the whole measurement. Run in turn with ``steady=False`` (the general path) in the same
 minutes; the wall time of each call, median and p99 in µs, medians of the runs.
 ``--profile``: Python function calls per period, and the top of a cProfile of each.
 ``--baseline DIR``: the same measurement of another checkout (``git archive main | tar -x
--C DIR``; one without the path measures its general path), in a subprocess, in turn.
+-C DIR``), its path on (one without the path: its general path), in a subprocess, in turn.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import cProfile
 import inspect
 import io
 import json
+import math
 import os
 import pstats
 import statistics
@@ -97,16 +100,23 @@ def measure(steady: bool, periods: int) -> dict[str, float]:
         steady_path = getattr(srv, "steady", None)
         taken0 = steady_path.taken if steady_path is not None else 0
         clock = time.perf_counter_ns
+        cpu0 = time.thread_time_ns()
         for _ in range(periods):
             t0 = clock()
             srv._receive(sp, CLIENT, LINK_ONBOARD)
             ns.append(clock() - t0)
+        cpu = time.thread_time_ns() - cpu0
         assert srv.ap.armed, "the vehicle came down: the measurement is not of a flight"
         taken = steady_path.taken - taken0 if steady_path is not None else 0
         if srv.tlog is not None:
             srv.tlog.close()
     us = sorted(n / 1000 for n in ns)
-    return {"median_us": statistics.median(us), "p99_us": us[int(0.99 * len(us))], "taken": taken}
+    return {
+        "median_us": statistics.median(us),
+        "p99_us": us[int(0.99 * len(us))],
+        "cpu_mean_us": cpu / 1000 / periods,
+        "taken": taken,
+    }
 
 
 def profile(steady: bool, periods: int, top: int = 12) -> str:
@@ -144,10 +154,10 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--baseline", help="another checkout to measure alongside, in turn")
-    ap.add_argument("--json", action="store_true", help="one run of the general path, as JSON")
+    ap.add_argument("--json", action="store_true", help="one run (the path on), as JSON")
     args = ap.parse_args()
     if args.json:
-        print(json.dumps(measure(False, args.periods)))
+        print(json.dumps(measure(True, args.periods)))
         return
     runs: dict[str, list[dict[str, float]]] = {"in-flight path": [], "general path": []}
     if args.baseline:
@@ -161,9 +171,12 @@ def main() -> None:
         med = statistics.median(r["median_us"] for r in rs)
         tail = statistics.median(r["p99_us"] for r in rs)
         each = ", ".join(f"{r['median_us']:.1f}" for r in rs)
+        cpu = [r.get("cpu_mean_us", math.nan) for r in rs]  # (older copies: not measured)
         print(
             f"{name:15}: vehicle per period median {med:.1f} µs, p99 {tail:.1f} µs "
-            f"(runs: {each}; periods taken by the path: {int(rs[0]['taken'])} of {args.periods})"
+            f"(runs: {each}); CPU per period, mean {statistics.median(cpu):.1f} µs "
+            f"(runs: {', '.join(f'{c:.1f}' for c in cpu)}); "
+            f"periods taken by the path: {int(rs[0]['taken'])} of {args.periods}"
         )
     if args.profile:
         for steady in (True, False):
