@@ -40,7 +40,7 @@ from quadmrac_offboard.common.udp import Addr, UdpEndpoint
 from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
 from sim_bridge.link_peers import LinkPeers
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
-from sim_bridge.steady_period import MASKS, P_IMU, SteadyPeriod
+from sim_bridge.steady_period import MASKS, P_ATT, P_IMU, SteadyPeriod
 from sim_bridge.vehicle_faults import VehicleFaults
 
 # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
@@ -358,9 +358,10 @@ class SimServer:
             datagram = self.steady.pack(mask, ap.now, ap.t_ms(), self.codec.seq, imu)
         if datagram is None:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
-        else:  # the instant's estimate as make_message(ATTITUDE) would have left it
+        else:  # the instant's estimate as make_message would have left it
             ap.reports.adopt(self.steady.meas, self.steady.plant.hx)
-            ap.reports.note_truth()
+            if mask & P_ATT:  # the truth row goes beside an ATTITUDE (Reports._build)
+                ap.reports.note_truth()
         for link in range(1, len(due)):
             if due[link]:
                 ap.queue_streams(link, due[link])

@@ -383,3 +383,29 @@ def test_the_path_keeps_the_instant_and_the_subscribers_as_the_general_path(
     assert ra == rb
     assert ra["links"]["onboard"]["subscribers over the limit"] > 100
     assert ra["handled"]["COMMAND_LONG"] >= 3
+
+
+def _fly_off_the_attitude_grid(steady: bool, tmp: Path) -> tuple[_Rig, list[Any]]:
+    """ATTITUDE every 8 ms and LOCAL_POSITION_NED every 4 ms on the offboard link: half
+    the instants pack no ATTITUDE."""
+    r = _Rig(steady, tmp)
+    r.srv.ap.truth_log = []
+    s, mav = r.script, r.script.mav
+    r.rx(bytes(s.c.pack(mav.heartbeat_encode(18, 8, 0, 0, 0, 3))))
+    r.rx(s.command(511, 30, 8000), s.command(511, 32, 4000))
+    for k in range(300):
+        r.rx(*s(k))
+    return r, list(r.srv.ap.truth_log)
+
+
+def test_a_truth_row_only_beside_an_attitude(tmp_path: Path) -> None:
+    """The truth log has a row per ATTITUDE sent, as the general path writes it
+    (Reports._build), not per instant the path packs (a review found one per packed
+    LOCAL_POSITION_NED instant)."""
+    (fast, ta), (general, tb) = (
+        _fly_off_the_attitude_grid(True, tmp_path),
+        _fly_off_the_attitude_grid(False, tmp_path),
+    )
+    assert fast.srv.steady is not None and fast.srv.steady.taken > 100
+    assert fast.sent == general.sent
+    assert ta == tb and len(ta) > 50
