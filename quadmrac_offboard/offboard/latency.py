@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from array import array
+
 import numpy as np
 
 BIN_S = 1e-6
@@ -11,7 +13,9 @@ N_BINS = 100_000  # the last bin holds everything at or past 100 ms
 
 class LatencyHistogram:
     def __init__(self) -> None:
-        self.counts = np.zeros(N_BINS, dtype=np.int64)
+        # an array.array, not numpy: add() runs every period, and a numpy element's
+        # increment costs twice an array's
+        self.counts = array("q", bytes(8 * N_BINS))
         self.n = 0
         self.max_s = 0.0
 
@@ -30,5 +34,6 @@ class LatencyHistogram:
         if not self.n:
             return 0.0
         rank = q / 100.0 * (self.n - 1)
-        k = int(np.searchsorted(np.cumsum(self.counts), rank, side="right"))
+        cum = np.cumsum(np.frombuffer(self.counts, dtype=np.int64))
+        k = int(np.searchsorted(cum, rank, side="right"))
         return (min(k, N_BINS - 1) + 0.5) * BIN_S * 1e6
