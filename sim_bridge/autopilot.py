@@ -49,6 +49,7 @@ from sim_bridge.offboard_setpoints import Setpoint
 from sim_bridge.plant_backend import PREFLIGHT_STREAM, PlantBackend
 from sim_bridge.position_control import TS_POS, TS_VEL
 from sim_bridge.streams import GCS_RATES, StreamSchedule, onboard_rates
+from sim_bridge.truth_log import TruthLog
 from sim_bridge.vehicle_commands import Commands
 from sim_bridge.vehicle_faults import VehicleFaults
 from sim_bridge.vehicle_navigation import Navigation
@@ -115,9 +116,9 @@ class Autopilot:
         if gcs_link:
             self.links.append(StreamSchedule(GCS_RATES, self.dt))
         self._rx_link = LINK_ONBOARD
-        # With a list here, each ATTITUDE of a flight adds (time_boot_ms, true state): what
-        # the sensors reported beside what the plant did (``sim --truth``).
-        self.truth_log: list[tuple[float, ...]] | None = None
+        # With a TruthLog here, each ATTITUDE of a flight adds (time_boot_ms, true state):
+        # what the sensors reported beside what the plant did (``sim --truth``).
+        self.truth_log: TruthLog | None = None
         self.rejects: Counter[str] = Counter()
         self.handled: Counter[str] = Counter()
         self._handlers: dict[int, tuple[str, Callable[[Frame], None] | None]] = {}

@@ -41,6 +41,7 @@ from sim_bridge.autopilot import LINK_GCS, LINK_ONBOARD, Autopilot
 from sim_bridge.link_peers import LinkPeers
 from sim_bridge.plant_backend import PaperPlant, PlantBackend, steps_of
 from sim_bridge.steady_period import MASKS, P_ATT, P_IMU, SteadyPeriod
+from sim_bridge.truth_log import TruthLog
 from sim_bridge.vehicle_faults import VehicleFaults
 
 # SET_ATTITUDE_TARGET, SET_ACTUATOR_CONTROL_TARGET, SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT
@@ -191,7 +192,7 @@ class SimServer:
         self.tlog = TlogWriter(tlog, sim_clock if clock == "lockstep" else None) if tlog else None
         self.truth_path = Path(truth) if truth else None
         if self.truth_path is not None:
-            self.ap.truth_log = []
+            self.ap.truth_log = TruthLog()
         self.duration_steps = None if duration_s is None else steps_of(duration_s, self.plant.dt)
         self.period_steps = steps_of(cfg.run.control_period_s, self.plant.dt)
         self.tick_steps = steps_of(tick_s, self.plant.dt)

@@ -79,7 +79,7 @@ class Reports:
         links send it and whoever builds it (the in-flight path packs its own)."""
         if self.ap.truth_log is not None and self.ap.armed and self._truth_step != self.ap.steps:
             self._truth_step = self.ap.steps
-            self.ap.truth_log.append((self.ap.t_ms(), *self.ap.plant.truth().tolist()))
+            self.ap.truth_log.append(self.ap.t_ms(), self.ap.plant.truth())
 
     def _build(self, mid: int) -> Any:
         if mid == tm.HEARTBEAT:

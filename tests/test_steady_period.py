@@ -33,6 +33,7 @@ from sim_bridge.autopilot import LINK_ONBOARD
 from sim_bridge.disturbances import measure
 from sim_bridge.plant_backend import PaperPlant
 from sim_bridge.server import SimServer
+from sim_bridge.truth_log import TruthLog
 from tests.mav_harness import tlog_frames
 
 HOVER = 1.79 * 9.81 / 40.0  # demo.toml's vehicle: m g / thrust_max
@@ -389,13 +390,13 @@ def _fly_off_the_attitude_grid(steady: bool, tmp: Path) -> tuple[_Rig, list[Any]
     """ATTITUDE every 8 ms and LOCAL_POSITION_NED every 4 ms on the offboard link: half
     the instants pack no ATTITUDE."""
     r = _Rig(steady, tmp)
-    r.srv.ap.truth_log = []
+    r.srv.ap.truth_log = TruthLog()
     s, mav = r.script, r.script.mav
     r.rx(bytes(s.c.pack(mav.heartbeat_encode(18, 8, 0, 0, 0, 3))))
     r.rx(s.command(511, 30, 8000), s.command(511, 32, 4000))
     for k in range(300):
         r.rx(*s(k))
-    return r, list(r.srv.ap.truth_log)
+    return r, r.srv.ap.truth_log.rows().tolist()
 
 
 def test_a_truth_row_only_beside_an_attitude(tmp_path: Path) -> None:
