@@ -77,60 +77,40 @@ def _instrument(side: str) -> None:
     sends: list[int] = []
     taken: list[bool] = []
     send_at: list[int] = []  # per handled datagram: the index of its send, -1 for none
-    path: Any = None
 
-    def count(before: int) -> None:
-        now = path.taken if path is not None else 0
-        taken.append(now != before)
+    def instrument(cls: Any, path_attr: str, send_name: str, handler_name: str) -> None:
+        """``cls``'s instances, once built: ``send_name`` timed into ``sends``, each call of
+        ``handler_name`` timed into ``handle`` with the index of its send and whether the
+        in-flight path (``path_attr``) took it."""
+        init = cls.__init__
+
+        def timed_init(self: Any, *a: Any, **k: Any) -> None:
+            init(self, *a, **k)
+            path = getattr(self, path_attr)
+            _timed(self, send_name, sends)
+            handler = getattr(self, handler_name)
+
+            def timed_handler(*args: Any) -> None:
+                before = path.taken if path is not None else 0
+                n = len(sends)
+                t = time.perf_counter_ns()
+                handler(*args)
+                handle.append(time.perf_counter_ns() - t)
+                send_at.append(len(sends) - 1 if len(sends) > n else -1)
+                taken.append(path is not None and path.taken != before)
+
+            setattr(self, handler_name, timed_handler)
+
+        cls.__init__ = timed_init
 
     if side == "sim":
-        from sim_bridge import server as srv
+        from sim_bridge.server import SimServer
 
-        init = srv.SimServer.__init__
-
-        def sim_init(self: Any, *a: Any, **k: Any) -> None:
-            nonlocal path
-            init(self, *a, **k)
-            path = self.steady
-            _timed(self, "_send_batches", sends)
-            receive = self._receive
-
-            def timed_receive(data: bytes, addr: Any, link: int = 0) -> None:
-                before = path.taken if path is not None else 0
-                n = len(sends)
-                t = time.perf_counter_ns()
-                receive(data, addr, link)
-                handle.append(time.perf_counter_ns() - t)
-                send_at.append(len(sends) - 1 if len(sends) > n else -1)
-                count(before)
-
-            self._receive = timed_receive
-
-        srv.SimServer.__init__ = sim_init  # type: ignore[method-assign]
+        instrument(SimServer, "steady", "_send_batches", "_receive")
     else:
-        from quadmrac_offboard.offboard import app
+        from quadmrac_offboard.offboard.app import FlyApp
 
-        init_app = app.FlyApp.__init__
-
-        def fly_init(self: Any, *a: Any, **k: Any) -> None:
-            nonlocal path
-            init_app(self, *a, **k)
-            path = self.fast
-            _timed(self, "_to_vehicle", sends)
-            from_vehicle = self._from_vehicle
-
-            def timed_from_vehicle(data: bytes, addr: Any) -> None:
-                before = path.taken if path is not None else 0
-                n = len(sends)
-                t = time.perf_counter_ns()
-                from_vehicle(data, addr)
-                handle.append(time.perf_counter_ns() - t)
-                send_at.append(len(sends) - 1 if len(sends) > n else -1)
-                count(before)
-
-            self._from_vehicle = timed_from_vehicle
-
-        app.FlyApp.__init__ = fly_init  # type: ignore[method-assign]
+        instrument(FlyApp, "fast", "_to_vehicle", "_from_vehicle")
 
     def dump() -> None:
         out = os.environ.get(OUT_ENV)

@@ -345,17 +345,21 @@ class Autopilot:
         self.handled[STEADY_SETPOINT_NAME] += 1
         self._setpoint(SP_ACTUATOR, values)
         steps = self.steps
+        split = False
         for s in self.links:
             if not s.quiet_within(steps, steps + n):
-                self.advance(n, emit_end=False)
-                return [s.due(self.steps) for s in self.links]
-        self._last_kind = SP_ACTUATOR
-        if not self.plant.step(SP_ACTUATOR, self.offboard_sp.values, n):
-            self._crash()
-        self.steps += n
-        h = n * self.dt
-        self._battery(h)
-        self._supervise(h)
+                split = True
+                break
+        if split:
+            self.advance(n, emit_end=False)
+        else:
+            self._last_kind = SP_ACTUATOR
+            if not self.plant.step(SP_ACTUATOR, self.offboard_sp.values, n):
+                self._crash()
+            self.steps += n
+            h = n * self.dt
+            self._battery(h)
+            self._supervise(h)
         return [s.due(self.steps) for s in self.links]
 
     def queue_streams(self, link: int, mids: list[int]) -> None:

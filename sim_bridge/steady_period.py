@@ -142,6 +142,16 @@ def _fits_f32(v: float, f32: np.ndarray) -> bool:
 
 
 @hot
+def _all_fit(vals: tuple, f32: np.ndarray) -> bool:  # type: ignore[type-arg]
+    """Whether struct's 'f' packs every value of ``vals`` (a loop: compiled without
+    reference counting, a generator for all() is not available)."""
+    for v in vals:  # noqa: SIM110
+        if not _fits_f32(v, f32):
+            return False
+    return True
+
+
+@hot
 def _floats(out: np.ndarray, at: int, vals: tuple, f32: np.ndarray, b4: np.ndarray) -> int:  # type: ignore[type-arg]
     """float32s from ``out[at]`` on; the offset after them."""
     for v in vals:
@@ -185,22 +195,15 @@ def pack_state_frames(
     imu = (0.0, 0.0, az, gyro[0], gyro[1], gyro[2], 0.21, 0.0, 0.42, press, 0.0, alt, 25.0)
     quat = (d[tm.AF_QW], d[tm.AF_QX], d[tm.AF_QY], d[tm.AF_QZ], gyro[0], gyro[1], gyro[2])
     att = (d[tm.AF_ROLL], d[tm.AF_PITCH], d[tm.AF_YAW], gyro[0], gyro[1], gyro[2])
-    if mask & P_LPN:
-        for v in lpn:
-            if not _fits_f32(v, f32):
-                return BAIL
-    if mask & P_IMU:
-        for v in imu:
-            if not _fits_f32(v, f32):
-                return BAIL
-    if mask & (P_ATTQ | P_ATT):  # (a quaternion's parts are within [-1, 1] or NaN)
-        for v in gyro:
-            if not _fits_f32(v, f32):
-                return BAIL
-    if mask & P_ATT:
-        for v in att[:3]:
-            if not _fits_f32(v, f32):
-                return BAIL
+    if mask & P_LPN and not _all_fit(lpn, f32):
+        return BAIL
+    if mask & P_IMU and not _all_fit(imu, f32):
+        return BAIL
+    # (a quaternion's parts are within [-1, 1] or NaN)
+    if mask & (P_ATTQ | P_ATT) and not _all_fit(gyro, f32):
+        return BAIL
+    if mask & P_ATT and not _all_fit(att[:3], f32):
+        return BAIL
     t_ms = int(vs[VS_T_MS])
     seq, sysid, compid = int(vs[VS_SEQ]), int(vs[VS_SYSID]), int(vs[VS_COMPID])
     at = 0

@@ -77,15 +77,14 @@ ATTITUDE_TARGET_ID, ATTITUDE_TARGET_EXTRA = _ATT_SP.id, _ATT_SP.crc_extra
     F_T,  # the flight's time of the step
     F_RX,  # frames decoded (ATTITUDE, LOCAL_POSITION_NED)
     F_SKIPPED,  # frames not wanted
-    F_SPANS,  # frames in the datagram (their (start, end) in ``spans``)
     F_ALT,  # 1: LOCAL_POSITION_NED gave the altitude
     F_T_MS,  # the setpoint's time (ms)
     F_TLOG,  # read: 1 to stamp and record the datagram and its answer for the tlog
     F_TL_BYTES,  # written: the records' bytes in ``tl``, how many, the last one's stamp
     F_TL_RECORDS,
     F_TL_STAMP,
-) = range(31)
-N_FS = 31
+) = range(30)
+N_FS = 30
 TL_MAX = 4096  # the tlog records' buffer: a longer datagram is the general path's
 
 
@@ -281,5 +280,4 @@ def fly_period(
     fs[F_ALT] = got_alt
     fs[F_RX] = rx
     fs[F_SKIPPED] = skipped
-    fs[F_SPANS] = nspan
     return size
