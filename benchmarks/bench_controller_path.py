@@ -14,7 +14,9 @@ control period (the lockstep clock).
 
 Measured: the CPU time of the calls into the controller per period of the in-flight phase
 (``time.thread_time_ns``, so the other developers' processes on the machine do not count;
-the vehicle's own work is outside the timed calls), median and p99 in µs; then a cProfile
+the vehicle's own work is outside the timed calls), median, mean and p99 in µs (the
+mean counts the periods that also build the ground-station diagnostics or write a block of
+the trace: the flight's speed pays for them, the median does not see them); then a cProfile
 of the same calls (tottime, top 15), in a second flight so the profiler's cost does not
 enter the timings. ``--side vehicle``: the same of the vehicle's calls instead (its frames
 packed and batched, the controller's handled, one period's advance; no sockets, no tlog).
@@ -168,7 +170,12 @@ def p99(xs: list[float]) -> float:
 def measure(seconds: float, side: str = "controller") -> dict[str, float]:
     ns = flight(seconds, side=side)
     us = [x / 1000.0 for x in ns]
-    return {"median_us": statistics.median(us), "p99_us": p99(us), "periods": len(us)}
+    return {
+        "median_us": statistics.median(us),
+        "mean_us": statistics.fmean(us),  # with the periods that write a trace block
+        "p99_us": p99(us),
+        "periods": len(us),
+    }
 
 
 def profile_top(seconds: float, side: str, top: int = 15) -> str:
@@ -225,11 +232,14 @@ def main() -> None:
         runs["this tree"].append(measure(args.seconds, args.side))
     for name, rs in runs.items():
         med = statistics.median(r["median_us"] for r in rs)
+        mean = statistics.median(r["mean_us"] for r in rs)
         tail = statistics.median(r["p99_us"] for r in rs)
         each = ", ".join(f"{r['median_us']:.1f}" for r in rs)
+        means = ", ".join(f"{r['mean_us']:.1f}" for r in rs)
         print(
-            f"{name:10}: {args.side} CPU per period: median {med:.1f} µs, p99 {tail:.1f} µs "
-            f"(medians of {len(rs)} runs of {int(rs[0]['periods'])} periods; runs: {each})"
+            f"{name:10}: {args.side} CPU per period: median {med:.1f} µs, mean {mean:.1f} µs, "
+            f"p99 {tail:.1f} µs (medians of {len(rs)} runs of {int(rs[0]['periods'])} "
+            f"periods; runs: {each}; means: {means})"
         )
     if not args.no_profile:
         print("\ncProfile of the in-flight calls (tottime):")

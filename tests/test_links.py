@@ -90,10 +90,13 @@ def _pump(
         for x in r:
             if x is b:
                 data, _ = b.recvfrom(65535)
-                if isinstance(a, int):
-                    os.write(a, data)
-                else:
-                    a.sendall(data)
+                try:
+                    if isinstance(a, int):
+                        os.write(a, data)
+                    else:
+                        a.sendall(data)
+                except (ConnectionResetError, BrokenPipeError):
+                    return  # the controller has gone (its flight ended): so has the stream
             else:
                 data = os.read(a, 65535) if isinstance(a, int) else a.recv(65535)
                 if not data:

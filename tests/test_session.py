@@ -292,3 +292,41 @@ def test_failsafe_recovery_after_an_outage(cfg: ExperimentConfig, recovery: str)
         assert modes.count("Mode OFFBOARD") == 2
         assert lp.s.trace[-1][0] > 5.9
         assert not np.array_equal(lp.s.ctrl.theta_hat, theta)
+
+
+def test_the_kernels_row_is_the_sessions_scalars(cfg: ExperimentConfig) -> None:
+    """vt, t0, t_prev, last_hb_vt, z_up and vz_up live in the in-flight kernel's row: a
+    write on either side is the other's (None is NaN in the row), and they read back as
+    Python floats."""
+    from quadmrac_offboard.offboard import period_kernel as pk
+
+    s = FlightSession(cfg, 1.0)
+    assert s.t0 is None and s.t_prev is None and math.isnan(s.row[pk.F_T0])
+    s.t0, s.t_prev, s.vt, s.z_up, s.vz_up, s.last_hb_vt = 1.5, 2.25, 3.0, 4.0, -5.0, 0.75
+    assert s.row[: pk.F_VZ_UP + 1].tolist() == [3.0, 1.5, 2.25, 0.75, 4.0, -5.0]
+    s.row[pk.F_VT], s.row[pk.F_T_PREV], s.row[pk.F_Z_UP] = 7.0, 6.5, 1.25  # the kernel's
+    assert (s.vt, s.t_prev, s.z_up) == (7.0, 6.5, 1.25) and type(s.vt) is float
+    s.t_prev = None
+    assert math.isnan(s.row[pk.F_T_PREV]) and s.t_prev is None
+
+
+def test_diagnostics_are_built_only_while_a_ground_station_listens(
+    cfg: ExperimentConfig,
+) -> None:
+    """The app clears GcsLink.listening while it has heard no ground station (it would
+    drop them): no diagnostics are built then, their schedule still runs, and they come
+    back at their rate once one listens."""
+    lp = Loop(cfg, duration=4.0)
+    lp.until_phase(Phase.FLY)
+    gcs = lp.s.gcs
+    lp.run(0.5)
+    names = [m.get_type() for m in gcs.outbox]
+    assert names.count("DEBUG_FLOAT_ARRAY") >= 4 and "NAMED_VALUE_FLOAT" in names
+    gcs.outbox.clear()
+    gcs.listening = False
+    lp.run(0.5)
+    assert gcs.outbox == [] and gcs.next_diag_vt > lp.s.vt
+    gcs.listening = True
+    lp.run(0.5)
+    arrays = [m for m in gcs.outbox if m.get_type() == "DEBUG_FLOAT_ARRAY"]
+    assert 4 <= len(arrays) <= 6  # 10 Hz of vehicle time, none made up for

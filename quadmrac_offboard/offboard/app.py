@@ -167,14 +167,20 @@ class FlyApp:
         size = fast.run(data, time.monotonic(), codec.seq)
         if size == pk.BAIL:
             return False
+        if size:
+            codec.count_sent_many(1, size)  # our sequence number moves on, as with a send
+            self.tx += 1
+        try:
+            if size:
+                self._to_vehicle(fast.out[:size].tobytes())
+        finally:
+            # what the answer did not need, once it has gone (in lockstep the vehicle
+            # steps meanwhile), and whatever the send did
+            t_out = time.perf_counter()
+            fast.finish()
         codec.count_decoded(fast.rx, fast.skipped)
         self.rx += fast.rx
         if size:
-            frame = fast.out[:size].tobytes()
-            codec.count_sent_many(1, size)
-            self.tx += 1
-            self._to_vehicle(frame)
-            t_out = time.perf_counter()
             self.latencies.add(t_out - t_in)
             if self._fly_t0 is None:
                 self._fly_t0 = t_in
@@ -223,6 +229,8 @@ class FlyApp:
         box.clear()
         now = time.monotonic()
         peers = [a for a, seen in self.gcs_peers.items() if now - seen < 10.0 and a != self.vehicle]
+        # diagnostics are built while someone gets them (a ground station heard makes it so)
+        self.session.gcs.listening = bool(peers)
         if not peers:
             return  # a stream link has no ground station beside the vehicle
         for m in msgs:
@@ -317,11 +325,11 @@ class FlyApp:
                 self.impostor_frames += 1  # the vehicle's ids from another address
                 continue
             self.rx += 1
+            self.gcs_peers[addr] = now
+            s.gcs.listening = True
             if f.msgid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-                self.gcs_peers[addr] = now
                 s.gcs.saw_heartbeat(f)
             else:
-                self.gcs_peers[addr] = now
                 self._send(s.on_frame(f, now))
         self._send_gcs()
         self._after_input()

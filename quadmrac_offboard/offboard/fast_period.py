@@ -34,7 +34,7 @@ class FastPeriod:
         if the flight writes one: the kernel then writes the tlog's records."""
         self.s = session
         o = session.o
-        fs = self.fs = np.zeros(pk.N_FS)
+        fs = self.fs = session.row  # the session's scalars are its slots F_VT ... F_VZ_UP
         fs[pk.F_TLOG] = 1.0 if clock is not None else 0.0
         self.clk = clock if clock is not None else np.zeros(4, dtype=np.int64)
         self.tl = np.zeros(pk.TL_MAX, dtype=np.uint8)
@@ -60,6 +60,10 @@ class FastPeriod:
         self.skipped = 0
         self.t = 0.0  # the flight's time at the last step
         self.taken = 0  # datagrams this path handled
+        # what run() leaves to finish(): the datagram's wall time (None: nothing left) and
+        # the answer's size
+        self._wall: float | None = None
+        self._size = 0
         # Compiled (or loaded from numba's cache) now, not at the flight's first steady
         # period: a lockstep vehicle waiting that long for its setpoint advances without
         # it (vehicle.lockstep_idle_s), and a real-time one flies on a stale setpoint.
@@ -110,8 +114,10 @@ class FastPeriod:
 
     def run(self, data: bytes, wall: float, seq: int) -> int:
         """One datagram of the steady flight: pk.BAIL (nothing changed: the general path's
-        to handle), or the size of the answer in :attr:`out` (0: none), the session
-        brought up to date."""
+        to handle), or the size of the answer in :attr:`out` (0: none). Unless BAIL, the
+        adapter then calls :meth:`finish` (once the answer, if any, has gone)."""
+        if self._wall is not None:  # (the adapter calls finish(); in case it did not)
+            self.finish()
         if type(data) is not bytes:  # the entry point is compiled for bytes
             data = bytes(data)
         s = self.s
@@ -121,23 +127,36 @@ class FastPeriod:
         if s.ctrl is not ctrl or rec is not rec0 or s.encoder is not enc or block is not block0:
             self._bind(block)
         fs = self.fs
-        assert s.t0 is not None and s.t_prev is not None  # in_steady_flight
-        # the slots F_VT to F_SEQ, in one assignment
-        fs[: pk.F_SEQ + 1] = (s.vt, s.t0, s.t_prev, s.last_hb_vt, s.z_up, s.vz_up, row, seq)
+        fs[pk.F_ROW] = row
+        fs[pk.F_SEQ] = seq
         size = self._call(data, self.wanted, fs, *self._args)
-        if size == pk.BAIL:
-            return size
+        if size != pk.BAIL:
+            self._wall = wall
+            self._size = size
+        return size
+
+    def finish(self) -> None:
+        """The rest of what :meth:`run` took: the counts, the tlog's records, and the
+        session's bookkeeping of the step (FlightSession.stepped: the trace row counted, a
+        full block of it written out, the diagnostics due). None of it is in the answer,
+        so the adapter calls this once the answer has gone: a trace block (512 rows as
+        CSV, about 1.7 ms) then no longer delays a setpoint, and in lockstep the vehicle
+        steps while this runs."""
+        wall = self._wall
+        if wall is None:
+            return
+        self._wall = None
+        s = self.s
         self.taken += 1
-        v = fs.tolist()
+        v = self.fs.tolist()
         self.rx = int(v[pk.F_RX])
         self.skipped = int(v[pk.F_SKIPPED])
-        if v[pk.F_ALT]:
-            s.altitude_from(v[pk.F_Z_UP], v[pk.F_VZ_UP])
+        if v[pk.F_ALT]:  # the kernel wrote z_up and vz_up in the session's row
+            s.altitude_source = "LOCAL_POSITION_NED"
         self.n_records = n = int(v[pk.F_TL_RECORDS]) if v[pk.F_TLOG] else 0
         if n:
             self.records = self._tl[: int(v[pk.F_TL_BYTES])]
             self.last_stamp = int(v[pk.F_TL_STAMP])
-        if size:
+        if self._size:
             self.t = v[pk.F_T]
             s.stepped(wall, v[pk.F_VT], v[pk.F_DT], self.fields, int(v[pk.F_T_MS]))
-        return size

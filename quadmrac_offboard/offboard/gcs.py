@@ -111,6 +111,10 @@ class GcsLink:
         self.refused_sets = 0
         self.rate_hz = rate_hz  # diagnostics rate (vehicle time)
         self.next_diag_vt = 0.0
+        # Whether a ground station would receive the diagnostics: the app clears it while
+        # it has heard none (it drops what nobody gets), so they are not built for nobody
+        # (ten messages at 10 Hz were a tenth of the flight's per-period work).
+        self.listening = True
         # For ground stations, not the vehicle: parameter replies, STATUSTEXT about them,
         # and the diagnostics. The link sends these to the ground stations it has heard.
         self.outbox: list[Any] = []
@@ -203,7 +207,8 @@ class GcsLink:
     def diagnostics_due(self, vt: float) -> None:
         """Queue the diagnostics when vehicle time ``vt`` has reached their next instant."""
         if self.rate_hz > 0 and vt >= self.next_diag_vt - 1e-9:
-            self.outbox.extend(self.diagnostics(round(vt * 1000)))
+            if self.listening:
+                self.outbox.extend(self.diagnostics(round(vt * 1000)))
             self.next_diag_vt = vt + 1.0 / self.rate_hz
 
     def diagnostics(self, t_ms: int) -> list[Any]:

@@ -61,6 +61,15 @@ from quadmrac_offboard.offboard import signals
 from quadmrac_offboard.offboard.commands import CommandSource
 from quadmrac_offboard.offboard.flight_record import FlightRecord
 from quadmrac_offboard.offboard.gcs import PARAM_MSGS, GcsLink
+from quadmrac_offboard.offboard.period_kernel import (
+    F_LAST_HB_VT,
+    F_T0,
+    F_T_PREV,
+    F_VT,
+    F_VZ_UP,
+    F_Z_UP,
+    N_FS,
+)
 from quadmrac_offboard.offboard.rate import RateMeter
 from quadmrac_offboard.offboard.setpoints import SetpointEncoder
 from quadmrac_offboard.offboard.vehicle import Identity, choose_output, identity_of, not_px4
@@ -137,10 +146,43 @@ class HandOver:
     until_disarmed: bool = True  # after LAND is confirmed, watch the landing to the end
 
 
+class _RowSlot:
+    """A float attribute kept in slot ``i`` of its owner's ``row`` (the in-flight kernel's
+    float64 row: what the kernel writes there is the attribute's value)."""
+
+    def __init__(self, i: int) -> None:
+        self.i = i
+
+    def __get__(self, obj: Any, owner: Any = None) -> float:
+        return float(obj.row.item(self.i))
+
+    def __set__(self, obj: Any, v: float) -> None:
+        obj.row[self.i] = v
+
+
+class _OptionalRowSlot:
+    """:class:`_RowSlot` of a time that may be unknown: None is NaN in the row (as the
+    kernel reads it)."""
+
+    def __init__(self, i: int) -> None:
+        self.i = i
+
+    def __get__(self, obj: Any, owner: Any = None) -> float | None:
+        v = float(obj.row.item(self.i))
+        return None if v != v else v
+
+    def __set__(self, obj: Any, v: float | None) -> None:
+        obj.row[self.i] = math.nan if v is None else v
+
+
 class FlightSession:
     """One flight of the MRAC over MAVLink; see the module docstring."""
 
     def __init__(self, cfg: ExperimentConfig, duration_s: float | None = None) -> None:
+        # The scalars the in-flight kernel reads and writes (offboard/period_kernel.py:
+        # F_VT ... F_VZ_UP) live in its float64 row, so its writes are the session's, with
+        # no copy in or out per period; they read as attributes (the _RowSlots below).
+        self.row = np.zeros(N_FS)
         self.cfg = cfg
         self.o = cfg.offboard
         if self.o.output != "auto" and self.o.output not in BUILT_OUTPUTS:
@@ -164,12 +206,12 @@ class FlightSession:
         self.interrupted = False
         self.pending: PendingCommand | None = None
         self.handover: HandOver | None = None
-        self.vt = 0.0  # latest vehicle time (s)
+        self.vt = 0.0
         self._time_jump: tuple[float, float] | None = None  # (from, by) of a leap ahead
         self.phase_t = 0.0
         self.prestream_from: float | None = None  # vehicle time the pre-stream began
-        self.t0: float | None = None  # vehicle time of the flight's t = 0
-        self.t_prev: float | None = None
+        self.t0 = None
+        self.t_prev = None
         self.z_up = 0.0
         self.vz_up = 0.0
         self.altitude_source: str | None = None
@@ -468,12 +510,23 @@ class FlightSession:
         self.z_up, self.vz_up = z_up, vz_up
         self.altitude_source = "LOCAL_POSITION_NED"
 
+    # ------------------------------------------------------------------ the kernel's row
+    vt = _RowSlot(F_VT)  # the vehicle's latest time (s)
+    t0 = _OptionalRowSlot(F_T0)  # its time at the flight's t = 0 (None: not started)
+    t_prev = _OptionalRowSlot(F_T_PREV)  # its time at the last step (None: none yet)
+    last_hb_vt = _RowSlot(F_LAST_HB_VT)  # its time when our last heartbeat went out
+    z_up = _RowSlot(F_Z_UP)  # altitude (m, up) from LOCAL_POSITION_NED
+    vz_up = _RowSlot(F_VZ_UP)  # its climb rate (m/s, up)
+
     # ------------------------------------------------------------------ in-flight path
     def in_steady_flight(self) -> bool:
         """Whether a sample now would only be stepped on (no phase change, command retry,
         resync or message due but those the in-flight path checks per datagram): what
         offboard/fast_period.py may take over."""
-        if self.phase is not Phase.FLY or self.t0 is None or self.t_prev is None:
+        if self.phase is not Phase.FLY:
+            return False
+        row = self.row  # t0 and t_prev known (NaN: None), without the slots' calls
+        if math.isnan(row.item(F_T0)) or math.isnan(row.item(F_T_PREV)):
             return False
         if self.link_lost_since is not None or self.mode_unconfirmed or self._resync_next:
             return False
@@ -489,8 +542,6 @@ class FlightSession:
         the sample in ``flight_rate``)."""
         self.last_att_wall = wall
         self.advanced_wall = wall
-        self.vt = vt
-        self.t_prev = vt
         self.gcs.h_s = dt
         self.gcs.diagnostics_due(vt)
         self._setpoint_fields = (fields, t_ms)
