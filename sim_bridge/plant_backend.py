@@ -225,6 +225,8 @@ class PaperPlant:
         self.att = np.zeros(4)
         self.pos_every = steps_of(cfg.vehicle.position_period_s, self.dt)
         self._fly: Callable[..., int] | None = None
+        self._load: Callable[..., None] = load_setpoint
+        self._head: tuple[object, ...] = ()
         self.reset(PREFLIGHT_STREAM)
 
     def reset(self, stream: int) -> None:
@@ -236,6 +238,7 @@ class PaperPlant:
         self.hx[:] = 0.0
         self.grng = rng_mod.new_state(self.cfg.run.seed, GUST_STREAM + stream)
         self.ps[:] = 0.0
+        self._tail: tuple[object, ...] | None = None  # _fly_tail(), taken again after a reset
 
     def set_position_control(self, pc: np.ndarray) -> None:
         self.pc[:] = pc
@@ -246,18 +249,13 @@ class PaperPlant:
     def horizontal(self) -> np.ndarray:
         return self.hx[:4].copy()
 
-    def _fly_args(self, kind: int, n: int) -> tuple[object, ...]:
+    def _fly_head(self) -> tuple[object, ...]:
+        """fly's arguments between the kind and n (arrays never replaced)."""
+        return (self._sp, self.il, self.ist, self.inner_every, self.pl, self.x, self.u)
+
+    def _fly_tail(self) -> tuple[object, ...]:
+        """fly's arguments after k (the generators are new arrays after a reset)."""
         return (
-            kind,
-            self._sp,
-            self.il,
-            self.ist,
-            self.inner_every,
-            self.pl,
-            self.x,
-            self.u,
-            n,
-            self.k,
             self.dt,
             self.work,
             self.rng,
@@ -274,13 +272,18 @@ class PaperPlant:
         )
 
     def step(self, kind: int, sp: np.ndarray, n: int) -> bool:
-        load_setpoint(self._sp, np.asarray(sp, dtype=np.float64))
         if self._fly is None:
-            # the compiled entry point: these arguments keep their types (every array the
+            # the compiled entry points: these arguments keep their types (every array the
             # plant's own, assigned in __init__ and reset with the same dtypes), so the
             # dispatcher's matching of 23 argument types is skipped (common/jit.py)
-            self._fly = entry_for(fly, self._fly_args(1, 1))
-        k = self._fly(*self._fly_args(int(kind), int(n)))
+            self._head = self._fly_head()
+            self._fly = entry_for(fly, (1, *self._head, 1, self.k, *self._fly_tail()))
+            self._load = entry_for(load_setpoint, (self._sp, self._sp))
+        self._load(self._sp, np.asarray(sp, dtype=np.float64))
+        tail = self._tail
+        if tail is None:  # after a reset
+            tail = self._tail = self._fly_tail()
+        k = self._fly(int(kind), *self._head, int(n), self.k, *tail)
         if k < 0:
             return False
         self.k = int(k)

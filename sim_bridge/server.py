@@ -333,22 +333,16 @@ class SimServer:
         values = self.steady.accept(data, ap.v)
         if values is None:
             return False
-        self.steady.taken += 1
         now = time.monotonic()
-        self.stats.rx_datagrams += 1
-        if self.tlog is not None:
-            self.tlog.write(data)  # one frame: its record, as write_datagram gives it
-        self.codec.count_decoded(1, 0)
-        if len(self.stats.peers) < MAX_PEERS_LISTED:
-            self.stats.peers.add(addr)
+        # the setpoint's tlog record is stamped now (the clock's order) and written with
+        # the answer's records, after the answer has gone
+        stamp = self.tlog.clock() if self.tlog is not None else 0
         self.onboard_peers.heard_partner(now)
         # (the general path asks whether the sender gets telemetry: that also expires
         # silent subscribers and counts those over the limit, per datagram)
         self.onboard_peers.is_target(addr, now)
-        self.stats.rx_frames += 1
         self._last_setpoint_wall = now
         due = ap.fly_steady(values, self.period_steps)
-        self.stats.advances += 1
         self._last_advance = time.monotonic()
         datagram = None
         mask = MASKS.get(tuple(due[LINK_ONBOARD]), 0) if not ap.outbox else 0
@@ -361,25 +355,50 @@ class SimServer:
             ap.queue_streams(LINK_ONBOARD, due[LINK_ONBOARD])
         else:  # the instant's estimate as make_message would have left it
             ap.reports.adopt(self.steady.meas, self.steady.plant.hx)
-            if mask & P_ATT:  # the truth row goes beside an ATTITUDE (Reports._build)
-                ap.reports.note_truth()
         for link in range(1, len(due)):
             if due[link]:
                 ap.queue_streams(link, due[link])
         batches: list[tuple[int, Addr | None, bytes, list[bytes]]] = []
+        n = 0
         if datagram is not None:
             n = self.steady.n_frames
             self.codec.count_sent_many(n, len(datagram))
-            self.stats.tx_frames += n
-            if self.tlog is not None:  # the frames' records, as _send_batches writes them
-                self.tlog.append_records(self.steady.records, n, self.steady.last_stamp)
             batches.append((LINK_ONBOARD, None, datagram, []))
+        elif self.tlog is not None:  # before the queued frames' records (_send_batches)
+            self.tlog.write(data, stamp)
         if ap.outbox or ap.gcs_outbox:  # with the packed one: one send, as flush()'s
             batches += self._pack_batches()
-        self._send_batches(batches)
+        try:
+            self._send_batches(batches)
+        finally:  # what the answer did not need is done whatever the send did
+            self._after_steady(data, addr, stamp, datagram, n, mask)
+        return True
+
+    def _after_steady(
+        self, data: bytes, addr: Addr, stamp: int, datagram: bytes | None, n: int, mask: int
+    ) -> None:
+        """What _receive_steady's answer did not need, once it has gone (in lockstep the
+        controller computes meanwhile): counts, the tlog's records, the truth row."""
+        ap = self.ap
+        assert self.steady is not None
+        self.steady.taken += 1
+        self.stats.rx_datagrams += 1
+        self.stats.rx_frames += 1
+        self.stats.advances += 1
+        self.codec.count_decoded(1, 0)
+        if len(self.stats.peers) < MAX_PEERS_LISTED:
+            self.stats.peers.add(addr)
+        if datagram is not None:
+            # the tlog's order holds: with a packed datagram nothing else went out on this
+            # link (the outbox was empty), and every record was stamped in turn
+            self.stats.tx_frames += n
+            if self.tlog is not None:
+                self.tlog.write(data, stamp)  # one frame: its record, as write_datagram's
+                self.tlog.append_records(self.steady.records, n, self.steady.last_stamp)
+            if mask & P_ATT:  # the truth row goes beside an ATTITUDE (Reports._build)
+                ap.reports.note_truth()
         if self._finished():
             self._done.set()
-        return True
 
     def flush(self) -> None:
         """Pack everything the autopilot queued and send it to every partner, several frames

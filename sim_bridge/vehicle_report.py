@@ -53,7 +53,9 @@ class Reports:
         from it, as they would be from the general path's cache."""
         self._cache_step = self.ap.steps
         self._cache = {}
-        self._meas = meas.copy()
+        # not copied: the path's own array, rewritten only when it packs its next instant
+        # (by then this cache is stale: another step); h is the plant's, copied
+        self._meas = meas
         self._h = h[:4].copy()
         self._att = None
 
