@@ -70,6 +70,18 @@ def test_random_bit_patterns_and_magnitudes() -> None:
     assert b"".join(rows_text(a, chunk_rows=777)) == python_text(a)
 
 
+def test_powers_of_ten_and_their_neighbours() -> None:
+    """Where the decimal exponent changes: every power of ten the kernel formats, the
+    doubles either side of it, and the values that round up to it at nine digits (the
+    exponent is estimated from the binary one and corrected, so these are its edges)."""
+    p = np.array([float(f"1e{k}") for k in range(-300, 309)])
+    a = np.concatenate(
+        [p, np.nextafter(p, 0.0), np.nextafter(p, np.inf), p * (1 - 4e-10), p * (1 - 6e-10)]
+    )
+    a = np.concatenate([a, -a]).reshape(-1, 1)
+    assert b"".join(rows_text(a)) == python_text(a)
+
+
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=40))
 def test_any_float(values: list[float]) -> None:
     a = np.array(values).reshape(-1, 1)

@@ -14,6 +14,8 @@ handed back to Python's own formatting, so no tie is ever decided here.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -22,14 +24,29 @@ POW10 = np.array([float(f"1e{k}") for k in range(331)])
 _GUARD = 1e-6  # how near one half a scaled fraction may come before Python decides
 _TINY = 1e-300  # below this the scale factor would leave the table
 _ROW_BYTES_PER_VALUE = 17  # "-1.23456789e-100" and a comma
+_LOG10_2 = 0.30102999566398120
+
+
+# "00".."99": the tens' digits, then the units' (two digits per division by 100)
+_PAIRS = np.array(
+    [48 + i // 10 for i in range(100)] + [48 + i % 10 for i in range(100)], dtype=np.uint8
+)
 
 
 @njit(cache=True, nogil=True)
 def _digits(out: np.ndarray, p: int, d: int, n: int) -> int:
-    """Write the ``n`` decimal digits of ``d`` (leading zeros kept) at ``out[p:]``."""
-    for i in range(n - 1, -1, -1):
-        out[p + i] = 48 + d % 10
-        d //= 10
+    """Write the ``n`` decimal digits of ``d`` >= 0 (leading zeros kept) at ``out[p:]``,
+    two at a time."""
+    pairs = _PAIRS
+    i = n
+    while i >= 2:
+        r = d % 100
+        d //= 100
+        out[p + i - 1] = pairs[100 + r]
+        out[p + i - 2] = pairs[r]
+        i -= 2
+    if i == 1:
+        out[p] = 48 + d % 10
     return p + n
 
 
@@ -52,8 +69,11 @@ def _value(out: np.ndarray, p: int, v: float, pow10: np.ndarray) -> int:
         return p + 1
     if a < _TINY:
         return -1
-    e = int(np.floor(np.log10(a)))
-    for _ in range(3):  # log10 may be off by one next to a power of ten
+    # the decimal exponent from the binary one: floor(log10 a) or one below it (the loop
+    # corrects it; a libm log10 was a tenth of the value's time)
+    e = int(np.floor((math.frexp(a)[1] - 1) * _LOG10_2))
+    m = 0.0
+    for _ in range(4):
         k = 8 - e
         m = a * pow10[k] if k >= 0 else a / pow10[-k]
         if m < 1e8:
@@ -62,6 +82,8 @@ def _value(out: np.ndarray, p: int, v: float, pow10: np.ndarray) -> int:
             e += 1
         else:
             break
+    if not 1e8 <= m < 1e9:  # no exponent settled (a rounding at the edge): Python decides
+        return -1
     d = int(np.floor(m))
     frac = m - d
     if abs(frac - 0.5) < _GUARD:
