@@ -11,7 +11,13 @@ from quadmrac_offboard.control.layout import AXES
 from quadmrac_offboard.control.trace import TR_TRUE
 from quadmrac_offboard.experiments.paper import RUNS, run_config
 from quadmrac_offboard.experiments.paper import exciting as paper_exciting
-from quadmrac_offboard.experiments.simulate import RunResult, simulate, simulate_batch
+from quadmrac_offboard.experiments.simulate import (
+    RunResult,
+    bounds_of,
+    simulate,
+    simulate_batch,
+    simulate_many,
+)
 
 
 def exciting(cfg: ExperimentConfig) -> ExperimentConfig:
@@ -101,6 +107,21 @@ def test_batch_equals_single_runs_and_is_seeded(paper_cfg: ExperimentConfig) -> 
     assert batch[0] == single  # same seed, same stream, same numbers bit for bit
     assert batch[2] == batch[0]
     assert batch[1].axes["roll"].e_norm_discrete != batch[0].axes["roll"].e_norm_discrete
+
+
+def test_the_batch_bounds_are_each_runs_own(paper_cfg: ExperimentConfig) -> None:
+    """simulate_many computes c1, c2 once for the runs that share design, σ and ζmax:
+    every result still has its run's bounds, in a dict of its own."""
+    base = paper_cfg.replace(run__duration_s=0.2)
+    cfgs = [base.replace(run__seed=s) for s in (1, 2)]
+    cfgs.append(base.replace(perturbation__zeta_max=2 * base.perturbation.zeta_max))
+    cfgs.append(base.replace(mrac__sigma=3 * base.mrac.sigma))
+    results = simulate_many(cfgs)
+    for c, r in zip(cfgs, results, strict=True):
+        assert r.bounds == bounds_of(c)
+    assert results[0].bounds is not results[1].bounds
+    assert results[2].bounds["roll"].c1 != results[0].bounds["roll"].c1
+    assert results[3].bounds["roll"].c2 != results[0].bounds["roll"].c2
 
 
 def test_decentralized_equals_full_model_without_gyro_and_limits(

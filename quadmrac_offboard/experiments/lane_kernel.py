@@ -387,6 +387,13 @@ def _plant_lanes(g: np.ndarray, dt: float) -> None:
         ground = g[(G_PL + PL_GROUND) * W + j] != 0.0 and z < 0.0
         g[(G_X + 6) * W + j] = 0.0 if ground else z
         g[(G_X + 7) * W + j] = 0.0 if (ground and zd < 0.0) else zd
+        # 0 when the new state is finite, NaN otherwise (in the vector loop: the step's
+        # check of the end of runs is then one compare per lane)
+        fin = 0.0
+        for q in range(N_X):
+            v = g[(G_X + q) * W + j]
+            fin += v - v
+        g[G_FIN * W + j] = fin
 
 
 @njit(cache=True, inline="always")
@@ -774,7 +781,13 @@ def run_lane_group(
             metric_left = metric_every
             _sample_lanes(g, k >= sup_start, truth_on)
         _plant_lanes(g, dt)
-        # the lanes the vector step does not cover, and the end of runs
+        # the lanes the vector step does not cover, and the end of runs: rare, so first
+        # one pass over the flags
+        rare = False
+        for j in range(W):
+            rare |= g[G_REDO * W + j] > 0.0 or (g[G_FIN * W + j] != 0.0 and live[j] != 0)
+        if not rare:
+            continue
         for j in range(W):
             if g[G_REDO * W + j] > 0.0:
                 for q in range(N_X):
@@ -784,14 +797,11 @@ def run_lane_group(
                 for q in range(6):
                     zb[q] = g[(G_DR + DR_ZETA + q) * W + j]
                 rk4_step(pl[j], xb, ub, zb, dt, work)
+                fin = 0.0
                 for q in range(N_X):
                     g[(G_X + q) * W + j] = xb[q]
-        for j in range(W):
-            g[G_FIN * W + j] = 0.0
-        for q in range(N_X):
-            for j in range(W):
-                v = g[(G_X + q) * W + j]
-                g[G_FIN * W + j] += v - v  # 0 when finite, NaN otherwise
+                    fin += xb[q] - xb[q]  # 0 when finite, NaN otherwise
+                g[G_FIN * W + j] = fin
         for j in range(W):
             if g[G_FIN * W + j] != 0.0 and live[j]:
                 alive -= 1

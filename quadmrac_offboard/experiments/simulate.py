@@ -250,6 +250,10 @@ def simulate_many(
             key[TM_RECORD_EVERY] = 0  # an untraced run's record period does not matter
         groups.setdefault(key.tobytes() + bytes([flags[j]]), []).append(j)
     out: list[RunResult | None] = [None] * n
+    # The bounds depend on the design, σ and ζmax only: computed once for the runs that
+    # share them (a grid over seeds: three eigen-solves per axis per run were half of a
+    # 1000-run batch's set-up). Each result gets its own dict (the Bounds are frozen).
+    bounds: dict[tuple[int, float, float], dict[str, Any]] = {}
     for idx in groups.values():
         traced_group = flags[idx[0]]
         if lanes and not traced_group:
@@ -257,8 +261,11 @@ def simulate_many(
         else:
             group = _run_group([ris[j] for j in idx], traced_group, truth)
         for j, (m, rec) in zip(idx, group, strict=True):
-            c = ris[j].ctrl
-            out[j] = RunResult(cfg=cfgs[j], metrics=m, trace=rec, bounds=bounds_of(cfgs[j], c))
+            c, cfg = ris[j].ctrl, cfgs[j]
+            shared = (id(c), cfg.mrac.sigma, cfg.perturbation.zeta_max)
+            if shared not in bounds:
+                bounds[shared] = bounds_of(cfg, c)
+            out[j] = RunResult(cfg=cfg, metrics=m, trace=rec, bounds=dict(bounds[shared]))
     return [r for r in out if r is not None]
 
 
