@@ -243,15 +243,16 @@ def run_demo(args: argparse.Namespace) -> int:
     if not args.no_compare and comparable and summary.get("samples"):
         summary["agreement"] = compare_with_batch(cfg_path, summary, duration)
     summary_path.write_text(json.dumps(summary, indent=2) + "\n")
-    from quadmrac_offboard.offboard.plots import demo_plots
-
-    figs = demo_plots(trace_path, out, summary, args.format, args.dpi)
-    print_table(summary)
+    print_table(summary)  # the results first: the figures take a few seconds more
     if "agreement" in summary:
         print(
             f"agreement with the batch run: largest relative difference "
             f"{100 * summary['agreement']['max_rel_diff']:.3f} %"
         )
+    sys.stdout.flush()
+    from quadmrac_offboard.offboard.plots import demo_plots
+
+    figs = demo_plots(trace_path, out, summary, args.format, args.dpi)
     LOG.info("wrote %s, %d plots, tlogs in %s (%.1f s wall)", summary_path, len(figs), out, wall)
     if interrupted or summary.get("interrupted"):
         LOG.warning("interrupted: the outputs hold the flight up to the interruption")

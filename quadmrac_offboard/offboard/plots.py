@@ -4,6 +4,8 @@ against the ideal Θ with ‖Θ̃‖ against c2, and the controller's outputs in
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -41,18 +43,68 @@ def demo_plots(
     fmt: str = "png",
     dpi: float = 150,
 ) -> list[Path]:
+    """The demo's four figures of a flight's trace, in ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot  # loaded once here, before the workers fork
 
     tr = read_trace(trace_path)
     if not tr or len(tr["t_s"]) == 0:
         return []
-    t = tr["t_s"]
-    files = []
-    has_truth = bool(np.isfinite(tr["true_phi"]).any())
+    jobs = [
+        (_tracking_figure, tr, out / f"demo_tracking.{fmt}", summary, dpi),
+        (_errors_figure, tr, out / f"demo_errors.{fmt}", summary, dpi),
+        (_theta_hat_of_flight, tr, out / f"demo_theta_hat.{fmt}", summary, dpi),
+        (_outputs_figure, tr, out / f"demo_outputs.{fmt}", summary, dpi),
+    ]
+    return _render(jobs)
 
+
+Job = tuple[Any, dict[str, np.ndarray], Path, "dict[str, Any] | None", float]
+
+
+def _run_job(job: Job) -> Path:
+    figure, tr, path, summary, dpi = job
+    return Path(figure(tr, path, summary, dpi))
+
+
+def _render(jobs: list[Job]) -> list[Path]:
+    """Each figure drawn and saved by one of two forked workers where the platform forks
+    (Agg draws the same pixels in any process: the files are the same). The demo's four
+    took 3.0 s one after the other, 2.0-2.2 s so. Elsewhere, in a process with threads,
+    or if the workers cannot start: one after the other here."""
+    import multiprocessing as mp
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
+    # Fork on Linux only (macOS offers fork, but its system libraries may have started
+    # threads) and only a single-threaded process (the CLI's): a thread holding a lock at
+    # the fork would leave it held in the child.
+    forks = (
+        sys.platform.startswith("linux")
+        and "fork" in mp.get_all_start_methods()
+        and threading.active_count() == 1
+    )
+    if len(jobs) > 1 and (os.cpu_count() or 1) > 1 and forks:
+        sys.stdout.flush()  # what is buffered would be written again by each child
+        sys.stderr.flush()
+        try:
+            with ProcessPoolExecutor(2, mp_context=mp.get_context("fork")) as pool:
+                return list(pool.map(_run_job, jobs))
+        except (OSError, BrokenProcessPool):
+            pass  # no processes to be had (a limit, a sandbox): draw them here
+    return [_run_job(j) for j in jobs]
+
+
+def _tracking_figure(
+    tr: dict[str, np.ndarray], path: Path, summary: dict[str, Any] | None, dpi: float
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    t = tr["t_s"]
+    has_truth = bool(np.isfinite(tr["true_phi"]).any())
     fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for i, a in enumerate(AXES):
         col, sym = ANGLES[a]
@@ -71,8 +123,16 @@ def demo_plots(
     ax[0].legend(loc="upper center", bbox_to_anchor=(0.5, 1.38), ncol=4, fontsize=8)
     ax[3].legend(loc="lower right", fontsize=8)
     fig.suptitle("Tracking over MAVLink")
-    files.append(_save(fig, out / f"demo_tracking.{fmt}", dpi))
+    return _save(fig, path, dpi)
 
+
+def _errors_figure(
+    tr: dict[str, np.ndarray], path: Path, summary: dict[str, Any] | None, dpi: float
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    t = tr["t_s"]
+    has_truth = bool(np.isfinite(tr["true_phi"]).any())
     fig, ax = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for i, a in enumerate(AXES):
         col, sym = ANGLES[a]
@@ -100,20 +160,22 @@ def demo_plots(
         ax[i].legend(loc="lower right", fontsize=7)
     ax[2].set_xlabel("flight time (s)")
     fig.suptitle(r"Tracking error per axis against the ultimate bound $c_1$")
-    files.append(_save(fig, out / f"demo_errors.{fmt}", dpi))
+    return _save(fig, path, dpi)
 
-    files.append(
-        theta_hat_figure(
-            t,
-            tr,
-            "flight time (s)",
-            "Adaptive parameter estimates",
-            out / f"demo_theta_hat.{fmt}",
-            dpi=dpi,
-            summary=summary,
-        )
-    )
 
+def _theta_hat_of_flight(
+    tr: dict[str, np.ndarray], path: Path, summary: dict[str, Any] | None, dpi: float
+) -> Path:
+    title = "Adaptive parameter estimates"
+    return theta_hat_figure(tr["t_s"], tr, "flight time (s)", title, path, dpi, summary)
+
+
+def _outputs_figure(
+    tr: dict[str, np.ndarray], path: Path, summary: dict[str, Any] | None, dpi: float
+) -> Path:
+    import matplotlib.pyplot as plt
+
+    t = tr["t_s"]
     output = str(summary.get("output", "actuator")) if summary else "actuator"
     labels = OUTPUT_LABELS.get(output, OUTPUT_LABELS["actuator"])
     fig, ax = plt.subplots(4, 1, figsize=(10, 8), sharex=True)
@@ -123,8 +185,7 @@ def demo_plots(
         ax[i].grid(alpha=0.3)
     ax[3].set_xlabel("flight time (s)")
     fig.suptitle(f"Controller outputs ({output} output, before normalising)")
-    files.append(_save(fig, out / f"demo_outputs.{fmt}", dpi))
-    return files
+    return _save(fig, path, dpi)
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
