@@ -2,9 +2,10 @@
 per compiled function of quadmrac_offboard/experiments/lane_kernel.py (issue 23).
 
 Run: python benchmarks/lanes_asm.py  (compiles afresh into a temporary numba cache, since
-numba shows no assembly for cached code: a few minutes). Counts, per function, the AVX
-arithmetic on 4 doubles (vaddpd/vmulpd/... on ymm registers), the scalar arithmetic on one
-double (vaddsd/vmulsd/...), and libm calls.
+numba shows no assembly for cached code: a few minutes). Counts, per function, the packed
+float64 arithmetic (vaddpd/vmulpd/...) by register width (xmm: 2 doubles, ymm: 4 with AVX2,
+zmm: 8 with AVX-512, where LLVM's host CPU has it), the scalar arithmetic on one double
+(vaddsd/vmulsd/...), and libm calls.
 """
 
 from __future__ import annotations
@@ -22,15 +23,24 @@ import numpy as np
 _ARITH = r"(add|sub|mul|div|sqrt|max|min|blendv|and|cmp\w*|fmadd\w*)"
 
 
-def counts(asm: str) -> tuple[int, int, int]:
-    """(packed ymm double ops, scalar double ops, sin/cos calls) in an assembly listing."""
-    packed = scalar = 0
+WIDTHS = ("xmm", "ymm", "zmm")
+
+
+def counts(asm: str) -> tuple[dict[str, int], int, int]:
+    """(packed double ops by register width, scalar double ops, sin/cos calls) in an
+    assembly listing."""
+    packed = dict.fromkeys(WIDTHS, 0)
+    scalar = 0
     for line in asm.splitlines():
         op = line.strip().split(None, 1)
         if not op:
             continue
-        if re.fullmatch(rf"v{_ARITH}pd", op[0]) and "ymm" in line:
-            packed += 1
+        if re.fullmatch(rf"v{_ARITH}pd", op[0]):
+            # the widest register named is the operation's width (a compare into a mask
+            # register, k0-k7, names only the sources)
+            regs = re.findall(r"%?([xyz]mm)\d+", line)
+            if regs:
+                packed[max(regs, key=WIDTHS.index)] += 1
         elif re.fullmatch(rf"v{_ARITH}sd", op[0]):
             scalar += 1
     calls = len(re.findall(r"call\w*\s+\S*(sin|cos)\b", asm))
@@ -62,8 +72,13 @@ def main() -> None:
         np.zeros(2, np.int64),
     )
     lk.run_lane_group(*args)
-    print(f"LANES = {lk.LANES}; float64 arithmetic instructions per function")
-    print(f"{'function':<18} {'packed ymm':>10} {'scalar':>7} {'sin/cos calls':>13}")
+    import llvmlite.binding as ll
+
+    print(f"LANES = {lk.LANES}; host CPU {ll.get_host_cpu_name()}; float64 arithmetic per function")
+    print(
+        f"{'function':<18} {'packed xmm':>10} {'ymm':>6} {'zmm':>6} {'scalar':>7} "
+        f"{'sin/cos calls':>13}"
+    )
     for name in (
         "_plant_lanes",
         "_roll_lanes",
@@ -79,7 +94,7 @@ def main() -> None:
             print(f"{name:<18} (not compiled)")
             continue
         p, s, c = counts(f.inspect_asm(f.signatures[0]))
-        print(f"{name:<18} {p:>10} {s:>7} {c:>13}")
+        print(f"{name:<18} {p['xmm']:>10} {p['ymm']:>6} {p['zmm']:>6} {s:>7} {c:>13}")
     sys.stdout.flush()
 
 
