@@ -72,7 +72,7 @@ def main() -> None:
         np.zeros(2, np.int64),
     )
     lk.run_lane_group(*args)
-    import llvmlite.binding as ll
+    import llvmlite.binding as ll  # type: ignore[import-untyped]
 
     print(f"LANES = {lk.LANES}; host CPU {ll.get_host_cpu_name()}; float64 arithmetic per function")
     print(
