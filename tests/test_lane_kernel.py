@@ -70,15 +70,19 @@ def _lane_loop(a: np.ndarray, n: int) -> None:
 
 
 def test_a_lane_loop_of_sincos_is_vectorised() -> None:
-    """The inner loop over lanes compiles to packed AVX (ymm) double arithmetic and no
-    libm call; compiled here without the cache (numba does not show cached code)."""
+    """The inner loop over lanes compiles to packed AVX double arithmetic (ymm with AVX2,
+    zmm with AVX-512: LLVM compiles for the host CPU) and no libm call; compiled here
+    without the cache (numba does not show cached code)."""
     a = np.linspace(0.0, 1.0, 8)
     _lane_loop(a, 2)
     asm = _lane_loop.inspect_asm(_lane_loop.signatures[0])
-    if "ymm" not in asm:
+    if "ymm" not in asm and "zmm" not in asm:
         pytest.skip("no AVX on this CPU: nothing to vectorise into")
-    assert len(re.findall(r"\bvmulpd\s+%?ymm|\bvmulpd\b.*ymm", asm)) >= 10
-    assert len(re.findall(r"\bvblendvpd\b", asm)) >= 2  # the quadrant's selects
+    assert len(re.findall(r"\bvmulpd\b.*[yz]mm", asm)) >= 10
+    # the quadrant's selects: AVX2 blends by a vector mask, AVX-512 by a mask register
+    # (vblendmpd, or an operation masked by {%k1} ... {%k7})
+    selects = re.findall(r"\bvblendvpd\b|\bv\w+pd\b.*\{%k[1-7]\}", asm)
+    assert len(selects) >= 2
     assert not re.search(r"call\w*\s+\S*(sin|cos)", asm)
 
 
